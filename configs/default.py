@@ -188,6 +188,9 @@ _BASELINE_BRANCHES = {
 }
 # Baselines that undo data.point_scale inside the network (range image, camera projection).
 _SCALED_BASELINES = ("overlap_transformer", "projection_fusion")
+# Training recipe that belongs to a baseline's method: MinkLoc++ trains its late fusion
+# with a loss on the fused descriptor plus one on each branch (weights 1 and this, each).
+_BASELINE_TRAIN = {"late_fusion": dict(branch_loss_weight=0.5)}
 
 
 def _model_config(size: str) -> ml_collections.ConfigDict:
@@ -308,6 +311,9 @@ def _train_config(size: str) -> ml_collections.ConfigDict:
     t.max_steps = 0  # 0: num_epochs decides
     t.loss = "lazy_triplet"  # triplet | lazy_triplet | batch_hard
     t.margin = 0.5
+    # Weight of one extra loss per branch descriptor (models with `descriptor_and_branches`,
+    # i.e. late_fusion); 0 trains on the global descriptor alone.
+    t.branch_loss_weight = 0.0
     t.log_every = 10
     t.eval_every = 0  # steps between validations; 0: once per epoch
     t.checkpoint_every = 0  # steps between checkpoints; 0: once per epoch
@@ -369,6 +375,7 @@ def get_config(variant: str = "") -> ml_collections.ConfigDict:
         config.model.name = name
         config.model.branches = _BASELINE_BRANCHES[name]
         config.model.baseline = ml_collections.ConfigDict(BASELINES[name][size])
+        config.train.update(_BASELINE_TRAIN.get(name, {}))
         if name in _SCALED_BASELINES:
             # A reference, so --config.data.point_scale=... reaches the network too.
             config.model.baseline.point_scale = config.data.get_ref("point_scale")

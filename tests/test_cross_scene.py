@@ -107,7 +107,7 @@ def test_columns_are_checked():
         bt.parse_columns((("x", "knn", ("10",)),))
 
 
-def test_variant_config_swaps_only_the_model():
+def test_variant_config_swaps_the_model_and_its_training_recipe():
     config = _config("tiny")
     config.data.root = "/elsewhere"
     other = variant_config(config, CONFIG_FILE, "lidar_only")
@@ -120,6 +120,10 @@ def test_variant_config_swaps_only_the_model():
         "image",
         "points",
     )
+    assert other.train.branch_loss_weight == 0.0
+    late = variant_config(config, CONFIG_FILE, "late_fusion")
+    assert late.model.name == "late_fusion" and late.train.branch_loss_weight == 0.5
+    assert late.train.batch_size == config.train.batch_size  # the rest of train stays
 
 
 @pytest.mark.slow

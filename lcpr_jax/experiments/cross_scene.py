@@ -33,7 +33,8 @@ def _load_config_file(path: str, variant: str):
 
 def variant_config(config, config_file: str, variant: str):
     """`config` with the model section of `variant` (an ablation or baseline of
-    configs/default.py) at the same size; data, train and eval stay as in `config`."""
+    configs/default.py) at the same size, and its method's training recipe (late_fusion's
+    per-branch losses); data, eval and the rest of train stay as in `config`."""
     import ml_collections
 
     base = str(config.get("variant", "") or "")
@@ -41,6 +42,7 @@ def variant_config(config, config_file: str, variant: str):
     other = _load_config_file(config_file, "+".join([*size, variant]))
     out = ml_collections.ConfigDict(config.to_dict())
     out.model = ml_collections.ConfigDict(other.model.to_dict())
+    out.train.branch_loss_weight = other.train.get("branch_loss_weight", 0.0)
     out.variant = variant  # the row name evaluate() gives this run
     return out
 

@@ -42,6 +42,9 @@ def plot_curves(workdir: str | Path, out: str | Path | None = None) -> Path:
     val = [r for r in records if "val_max_f1" in r]
     fig, (ax_loss, ax_val) = plt.subplots(1, 2, figsize=(10, 3.6))
     ax_loss.plot([r["step"] for r in train], [r["loss"] for r in train], label="loss")
+    # late_fusion's per-branch losses: a branch far below the others dominates (MinkLoc++).
+    for key in sorted(k for k in (train[0] if train else {}) if k.startswith("loss_")):
+        ax_loss.plot([r["step"] for r in train], [r.get(key) for r in train], label=key)
     if train and "active" in train[0]:
         ax_loss.plot(
             [r["step"] for r in train], [r["active"] for r in train], "--", label="active triplets"

@@ -12,6 +12,7 @@ import jax.numpy as jnp
 import optax
 from jax import lax
 
+from lcpr_jax.errors import ConfigError
 from lcpr_jax.losses import get_loss
 from lcpr_jax.models import build_model
 
@@ -30,11 +31,21 @@ def make_train_step(config, schedule: optax.Schedule):
     (per device when `axis_name` is set). metrics: float32 scalars `loss`,
     `grad_norm`, `learning_rate`, `active` (fraction of active hinge terms) and
     `finite` (1 when loss and gradients were finite; the state is left unchanged
-    otherwise, so a non-finite step can never reach a checkpoint).
+    otherwise, so a non-finite step can never reach a checkpoint). With
+    `train.branch_loss_weight` > 0, `loss` is the fused loss plus that weight times
+    each branch's loss, and `loss_<branch>` reports each branch's own loss.
     """
     loss_fn = get_loss(config.train.loss)
     margin = float(config.train.margin)
     model_config = config.model
+    branch_weight = float(config.train.get("branch_loss_weight", 0.0))
+    if branch_weight < 0:
+        raise ConfigError(f"train.branch_loss_weight={branch_weight}: expected 0 or more")
+    if branch_weight and not hasattr(build_model(model_config), "descriptor_and_branches"):
+        raise ConfigError(
+            f"train.branch_loss_weight={branch_weight}: model.name={model_config.name!r} has no "
+            "per-branch descriptors to train (only late_fusion has); set it to 0"
+        )
 
     def train_step(state, batch, rng, *, axis_name=None):
         model = build_model(model_config, axis_name=axis_name)
@@ -46,22 +57,31 @@ def make_train_step(config, schedule: optax.Schedule):
 
         def compute_loss(params):
             variables = {"params": params, "batch_stats": state.batch_stats}
-            desc, updates = model.apply(
+            out, updates = model.apply(
                 variables,
                 images,
                 points,
                 train=True,
                 mutable=["batch_stats"],
                 rngs={"dropout": rng},
+                method="descriptor_and_branches" if branch_weight else None,
             )
+            desc, parts = out if branch_weight else (out, {})
             loss, active = loss_fn(desc.reshape(b, t, -1), margin)
-            return loss, (updates, active)
+            branch_losses = {
+                f"loss_{name}": loss_fn(part.reshape(b, t, -1), margin)[0]
+                for name, part in sorted(parts.items())
+            }
+            total = loss + branch_weight * sum(branch_losses.values())
+            return total, (updates, active, branch_losses)
 
-        (loss, (updates, active)), grads = jax.value_and_grad(compute_loss, has_aux=True)(
-            state.params
-        )
+        (loss, (updates, active, branch_losses)), grads = jax.value_and_grad(
+            compute_loss, has_aux=True
+        )(state.params)
         if axis_name is not None:
-            grads, loss, active = lax.pmean((grads, loss, active), axis_name)
+            grads, loss, active, branch_losses = lax.pmean(
+                (grads, loss, active, branch_losses), axis_name
+            )
         grad_norm = optax.global_norm(grads)
         new_state = state.apply_gradients(
             grads=grads, batch_stats=updates.get("batch_stats", state.batch_stats)
@@ -74,6 +94,7 @@ def make_train_step(config, schedule: optax.Schedule):
             "learning_rate": jnp.asarray(schedule(state.step), jnp.float32),
             "active": active,
             "finite": finite.astype(jnp.float32),
+            **branch_losses,  # late_fusion: each branch's own loss, to spot a dominating modality
         }
         return new_state, metrics
 

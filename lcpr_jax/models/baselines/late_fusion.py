@@ -57,8 +57,14 @@ class LateFusion(nn.Module):
 
     def __call__(self, images: jax.Array, points: jax.Array, train: bool = False) -> jax.Array:
         """float32 images `[B, H, W, 3]`, points `[B, N, 3]` -> `[B, image_dim + point_dim]`."""
+        return self.descriptor_and_branches(images, points, train)[0]
+
+    def descriptor_and_branches(self, images, points, train: bool = False):
+        """(fused descriptor, branch_descriptors) from one forward pass, so training can add
+        MinkLoc++'s per-branch losses (`train.branch_loss_weight`) at no extra cost."""
         parts = self.branch_descriptors(images, points, train)
-        return l2_normalize(jnp.concatenate([parts["image"], parts["points"]], axis=-1))
+        fused = l2_normalize(jnp.concatenate([parts["image"], parts["points"]], axis=-1))
+        return fused, parts
 
     def branch_descriptors(self, images, points, train: bool = False) -> dict:
         """{"image": `[B, image_dim]`, "points": `[B, point_dim]`}, each L2-normalised."""
