@@ -267,6 +267,11 @@ def _data_config(size: str) -> ml_collections.ConfigDict:
     d.point_scale = 50.0  # metres are divided by this before the network
     d.max_range = 0.0  # metres; 0 keeps every point
     d.ground_normalise = False
+    # Range images of the full scans as an extra network input (data/range_cache.py);
+    # height 0: off. The overlap_transformer recipe sets them to its projection.
+    d.range_image = ml_collections.ConfigDict(
+        dict(height=0, width=0, fov_up=3.0, fov_down=-25.0, max_range=50.0)
+    )
     # Training tuples (DESIGN.md section 2).
     d.d_pos = 5.0
     d.d_neg = 50.0
@@ -379,4 +384,12 @@ def get_config(variant: str = "") -> ml_collections.ConfigDict:
         if name in _SCALED_BASELINES:
             # A reference, so --config.data.point_scale=... reaches the network too.
             config.model.baseline.point_scale = config.data.get_ref("point_scale")
+        if name == "overlap_transformer":
+            # OverlapTransformer reads the range image of the whole scan, not of the
+            # resampled points: the cache stores them, with the network's projection.
+            r, m = config.data.range_image, config.model.baseline
+            for key in ("height", "width", "max_range"):
+                r[key] = m[key]
+                m[key] = r.get_ref(key)
+            m.fov_up, m.fov_down = r.get_ref("fov_up"), r.get_ref("fov_down")
     return config

@@ -8,6 +8,7 @@ different input sizes apart):
   timestamps.npy  float64 [N]           seconds
   meta.json       how it was made; `complete: true` is written last, so a folder
                   without it is an interrupted run that `prepare` resumes.
+  range_images.npy, range_images.json   only when a config asks (data/range_cache.py)
 """
 
 from __future__ import annotations
@@ -42,6 +43,9 @@ class SequenceCache:
     positions: np.ndarray
     timestamps: np.ndarray
     meta: dict
+    # float32 [N, H, W] full-scan range images, attached by data/range_cache.py when a
+    # config asks for them (None otherwise).
+    range_images: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.positions.shape[0])

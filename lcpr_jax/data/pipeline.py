@@ -8,6 +8,7 @@ from pathlib import Path
 from lcpr_jax.data.cache import SequenceCache
 from lcpr_jax.data.kitti import sequence_dir
 from lcpr_jax.data.prepare import prepare_sequence
+from lcpr_jax.data.range_cache import ensure_range_images, range_image_params
 from lcpr_jax.data.readers import read_sequence
 from lcpr_jax.errors import ConfigError
 
@@ -62,8 +63,10 @@ def ensure_synthetic(data_config, sequences, progress: bool = True) -> None:
 
 def ensure_caches(data_config, sequences, progress: bool = True) -> list[SequenceCache]:
     """Opens the caches of `sequences`, generating (format "synthetic") and preparing
-    whatever is missing first; a second call only checks and opens them."""
+    whatever is missing first (with the full scans' range images when `data.range_image`
+    asks); a second call only checks and opens them."""
     sequences = [str(s) for s in sequences]
+    range_params = range_image_params(data_config)  # also checks the settings before any work
     if data_config.format == "synthetic":
         ensure_synthetic(data_config, sequences, progress)
     caches = []
@@ -75,16 +78,17 @@ def ensure_caches(data_config, sequences, progress: bool = True) -> list[Sequenc
             max_gap_factor=float(data_config.get("max_gap_factor", 5.0)),
             allow_gaps=bool(data_config.get("allow_time_gaps", False)),
         )
-        caches.append(
-            prepare_sequence(
-                seq,
-                cache_root(data_config),
-                image_size=tuple(data_config.image_size),
-                num_points=int(data_config.num_points),
-                max_range=float(data_config.max_range),
-                ground_normalise=bool(data_config.ground_normalise),
-                seed=int(data_config.get("seed", 0)),
-                progress=progress,
-            )
+        cache = prepare_sequence(
+            seq,
+            cache_root(data_config),
+            image_size=tuple(data_config.image_size),
+            num_points=int(data_config.num_points),
+            max_range=float(data_config.max_range),
+            ground_normalise=bool(data_config.ground_normalise),
+            seed=int(data_config.get("seed", 0)),
+            progress=progress,
         )
+        if range_params is not None:
+            ensure_range_images(cache, seq, range_params, progress)
+        caches.append(cache)
     return caches

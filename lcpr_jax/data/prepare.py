@@ -2,6 +2,7 @@
 
   python -m lcpr_jax.data.prepare --format kitti --root DIR --sequences 00 02 --out CACHE \
       [--image-size 96 320] [--num-points 8192] [--max-range 0] [--ground-normalise]
+      [--range-image 64 900]
 """
 
 from __future__ import annotations
@@ -270,6 +271,15 @@ def main(argv=None) -> int:
     parser.add_argument("--max-gap-factor", type=float, default=5.0)
     parser.add_argument("--allow-time-gaps", action="store_true")
     parser.add_argument("--workers", type=int, default=2, help="threads reading frames ahead")
+    parser.add_argument(
+        "--range-image",
+        type=int,
+        nargs=2,
+        default=None,
+        metavar=("H", "W"),
+        help="also store the full scans' range images (overlap_transformer; fov 3 to -25 deg, "
+        "50 m, as OverlapNet), e.g. 64 900",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     out = args.out or str(Path(args.root) / "cache")
@@ -289,6 +299,12 @@ def main(argv=None) -> int:
                 progress=not args.quiet,
                 workers=args.workers,
             )
+            if args.range_image:
+                from lcpr_jax.data.range_cache import ensure_range_images
+
+                h, w = args.range_image
+                params = dict(height=h, width=w, fov_up=3.0, fov_down=-25.0, max_range=50.0)
+                ensure_range_images(cache, seq, params, progress=not args.quiet)
             print(f"{name}: {len(cache)} frames in {cache.path}")
     except LcprError as err:
         print(f"error: {err}", file=sys.stderr)

@@ -24,6 +24,7 @@ from scipy.spatial import cKDTree
 from lcpr_jax.data.augment import augment_points, jitter_colour
 from lcpr_jax.data.cache import SequenceCache
 from lcpr_jax.data.preprocess import model_inputs
+from lcpr_jax.data.range_cache import lidar_extras, range_image_params
 from lcpr_jax.errors import DataError
 
 
@@ -187,7 +188,8 @@ class TupleBatches:
     """Batches of training tuples from opened caches.
 
     Each batch is {"images": float32 [B, T, H, W, 3] standardised, "points": float32
-    [B, T, P, 3] divided by data.point_scale}, T = 2 + data.num_negatives in the order
+    [B, T, P, 3] divided by data.point_scale, and "range_images" float32 [B, T, H', W'] when
+    data.range_image asks}, T = 2 + data.num_negatives in the order
     query, positive, negatives. Batch b of epoch e depends only on (seed, e, b), so
     `restore(state())` resumes mid-epoch exactly, with or without prefetching.
     An epoch is a shuffled pass over the queries; the last partial batch is dropped.
@@ -221,6 +223,11 @@ class TupleBatches:
         self.translation_m = float(data_config.augment_translation_m)
         self.colour_jitter = float(data_config.augment_color_jitter)
         self.prefetch = int(data_config.prefetch)
+        self.data_config = data_config
+        self.with_range_images = range_image_params(data_config) is not None
+        if self.with_range_images:
+            for c in caches:
+                lidar_extras(c, slice(0, 0), data_config)  # DataError now if one lacks them
         self.index = mine_tuples(
             [c.positions for c in caches],
             [c.timestamps for c in caches],
@@ -289,10 +296,13 @@ class TupleBatches:
             ids[row, 2:] = idx.sample_negatives(rng, k, self.num_negatives)
         return ids, rng
 
-    def _frame(self, gid: int):
+    def _locate(self, gid: int):
         k = int(np.searchsorted(self._offsets, gid, side="right") - 1)
-        local = gid - int(self._offsets[k])
-        return self.caches[k].images[local], self.caches[k].points[local]
+        return self.caches[k], gid - int(self._offsets[k])
+
+    def _frame(self, gid: int):
+        cache, local = self._locate(gid)
+        return cache.images[local], cache.points[local]
 
     def make_batch(self, epoch: int, batch: int) -> dict:
         ids, rng = self.tuple_ids(epoch, batch)
@@ -307,7 +317,17 @@ class TupleBatches:
             images[pos] = img
             points[pos] = pts
         images, points = model_inputs(images, points, self.point_scale)
-        return {"images": images, "points": points}
+        batch = {"images": images, "points": points}
+        if self.with_range_images:
+            # Not augmented: OverlapTransformer's descriptor does not change under a yaw
+            # turn by whole columns, and a translation has no range-image equivalent.
+            batch["range_images"] = np.stack(
+                [
+                    lidar_extras(*self._locate(int(gid)), self.data_config)["range_images"]
+                    for gid in ids.ravel()
+                ]
+            ).reshape(ids.shape + self.caches[0].range_images.shape[1:])
+        return batch
 
     def iterate_epoch(self):
         """Yields the rest of the current epoch's batches, then moves to the next epoch."""

@@ -9,11 +9,13 @@ import numpy as np
 
 from lcpr_jax.data.cache import SequenceCache
 from lcpr_jax.data.preprocess import model_inputs
+from lcpr_jax.data.range_cache import lidar_extras
 from lcpr_jax.errors import DataError
 
 
 def make_forward(apply_fn_or_model, method: str | None = None) -> Callable:
-    """A jitted `(variables, images, points) -> descriptors` (array or dict of arrays).
+    """A jitted `(variables, images, points, **extra) -> descriptors` (array or dict of
+    arrays); extra: `range_images` when data.range_image asks (`range_cache.lidar_extras`).
 
     Accepts a Flax module (its `apply` with `train=False`, optionally `method`) or a
     function already of that form.
@@ -22,8 +24,8 @@ def make_forward(apply_fn_or_model, method: str | None = None) -> Callable:
         module = apply_fn_or_model
         kwargs = {"method": method} if method else {}
 
-        def forward(variables, images, points):
-            return module.apply(variables, images, points, train=False, **kwargs)
+        def forward(variables, images, points, **extra):
+            return module.apply(variables, images, points, train=False, **kwargs, **extra)
 
     else:
         if method:
@@ -123,11 +125,14 @@ def _embed_rows(cache, first, last, data_config, batch_size, progress, forward, 
         images, points = model_inputs(
             cache.images[start:stop], cache.points[start:stop], data_config.point_scale
         )
+        extra = lidar_extras(cache, slice(start, stop), data_config)
         pad = batch_size - (stop - start)
         if pad:
-            images = np.concatenate([images, np.repeat(images[-1:], pad, axis=0)])
-            points = np.concatenate([points, np.repeat(points[-1:], pad, axis=0)])
-        out = forward(variables, images, points)
+            images, points, extra = jax.tree_util.tree_map(
+                lambda a, pad=pad: np.concatenate([a, np.repeat(a[-1:], pad, axis=0)]),
+                (images, points, extra),
+            )
+        out = forward(variables, images, points, **extra)
         chunks.append(jax.tree_util.tree_map(lambda a, m=stop - start: np.asarray(a)[:m], out))
     return jax.tree_util.tree_map(
         lambda *parts: np.concatenate(parts).astype(np.float32, copy=False), *chunks

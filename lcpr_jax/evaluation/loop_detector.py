@@ -8,7 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
+from lcpr_jax.baselines.range_image import project
 from lcpr_jax.data.preprocess import model_inputs, resample_points, resize_image
+from lcpr_jax.data.range_cache import range_image_params
 from lcpr_jax.errors import DataError
 
 # The resampling seed of every frame: the same scan always gives the same descriptor.
@@ -102,10 +104,19 @@ class LoopDetector:
         resized = resize_image(image, tuple(d.image_size))
         return model_inputs(resized[None], points[None], d.point_scale)
 
+    def lidar_extras(self, scan) -> dict:
+        """{"range_images": float32 `[1, H, W]`} of the full scan when data.range_image asks
+        (as the cache stores them for training), else {}."""
+        params = range_image_params(self.data_config)
+        if params is None:
+            return {}
+        return {"range_images": project(np.asarray(scan, np.float32), **params)[None]}
+
     def describe(self, image, scan) -> np.ndarray:
         """float32 `[D]` descriptor of one frame (not added to the database)."""
         images, points = self.preprocess(image, scan)
-        return np.asarray(self._forward(self._variables, images, points))[0].astype(np.float32)
+        out = self._forward(self._variables, images, points, **self.lidar_extras(scan))
+        return np.asarray(out)[0].astype(np.float32)
 
     def search(self, descriptor, num_frames: int | None = None) -> Match | None:
         """Best match of `descriptor` among frames 0 .. num_frames - min_gap, thresholded."""

@@ -69,11 +69,13 @@ def _network_forward(model, with_branches: bool):
     """One jitted forward returning the full descriptor and, optionally, each branch's."""
     import jax
 
-    def forward(variables, images, points):
-        out = {"full": model.apply(variables, images, points, train=False)}
+    def forward(variables, images, points, **extra):
+        out = {"full": model.apply(variables, images, points, train=False, **extra)}
         if with_branches:
             out.update(
-                model.apply(variables, images, points, train=False, method="branch_descriptors")
+                model.apply(
+                    variables, images, points, train=False, method="branch_descriptors", **extra
+                )
             )
         return out
 
@@ -306,7 +308,13 @@ def evaluate(
 
 def _same_inputs(a, b) -> bool:
     keys = ("format", "root", "image_size", "num_points", "max_range", "ground_normalise")
-    return all(a.get(k) == b.get(k) for k in keys) and a.point_scale == b.point_scale
+    from lcpr_jax.data.range_cache import range_image_params
+
+    return (
+        all(a.get(k) == b.get(k) for k in keys)
+        and a.point_scale == b.point_scale
+        and range_image_params(a) == range_image_params(b)  # range images attached or not
+    )
 
 
 def _is_main_process() -> bool:

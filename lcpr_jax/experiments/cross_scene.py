@@ -33,8 +33,9 @@ def _load_config_file(path: str, variant: str):
 
 def variant_config(config, config_file: str, variant: str):
     """`config` with the model section of `variant` (an ablation or baseline of
-    configs/default.py) at the same size, and its method's training recipe (late_fusion's
-    per-branch losses); data, eval and the rest of train stay as in `config`."""
+    configs/default.py) at the same size, and its method's recipe (late_fusion's per-branch
+    losses, overlap_transformer's full-scan range images); data, eval and the rest of train
+    stay as in `config`."""
     import ml_collections
 
     base = str(config.get("variant", "") or "")
@@ -43,6 +44,7 @@ def variant_config(config, config_file: str, variant: str):
     out = ml_collections.ConfigDict(config.to_dict())
     out.model = ml_collections.ConfigDict(other.model.to_dict())
     out.train.branch_loss_weight = other.train.get("branch_loss_weight", 0.0)
+    out.data.range_image = ml_collections.ConfigDict(other.data.range_image.to_dict())
     out.variant = variant  # the row name evaluate() gives this run
     return out
 

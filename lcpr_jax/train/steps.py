@@ -12,23 +12,38 @@ import jax.numpy as jnp
 import optax
 from jax import lax
 
+from lcpr_jax.data.range_cache import range_image_params
 from lcpr_jax.errors import ConfigError
 from lcpr_jax.losses import get_loss
 from lcpr_jax.models import build_model
 
 
 def _flatten_frames(batch: dict):
-    """`[B, T, ...]` tuples -> `[B*T, ...]` frames, so the network runs once per step."""
-    images, points = batch["images"], batch["points"]
-    b, t = images.shape[:2]
-    return images.reshape((b * t,) + images.shape[2:]), points.reshape((b * t,) + points.shape[2:])
+    """`[B, T, ...]` tuples -> `[B*T, ...]` frames, so the network runs once per step:
+    (images, points, {"range_images": ...} when the batch has them, else {})."""
+    b, t = batch["images"].shape[:2]
+    flat = {k: v.reshape((b * t,) + v.shape[2:]) for k, v in batch.items()}
+    return flat.pop("images"), flat.pop("points"), flat
+
+
+def check_model_inputs(config) -> None:
+    """ConfigError when data.range_image asks for range images the model does not read."""
+    if range_image_params(config.data) is not None and not getattr(
+        build_model(config.model), "takes_range_images", False
+    ):
+        raise ConfigError(
+            f"data.range_image.height={config.data.range_image.height}: model.name="
+            f"{config.model.name!r} takes no range images (only overlap_transformer does); "
+            "set it to 0"
+        )
 
 
 def make_train_step(config, schedule: optax.Schedule):
     """Returns `train_step(state, batch, rng, *, axis_name=None) -> (state, metrics)`.
 
-    batch: {"images": float32 `[B, T, H, W, 3]`, "points": float32 `[B, T, P, 3]`}
-    (per device when `axis_name` is set). metrics: float32 scalars `loss`,
+    batch: {"images": float32 `[B, T, H, W, 3]`, "points": float32 `[B, T, P, 3]`, and
+    "range_images" float32 `[B, T, H', W']` when data.range_image asks} (per device when
+    `axis_name` is set). metrics: float32 scalars `loss`,
     `grad_norm`, `learning_rate`, `active` (fraction of active hinge terms) and
     `finite` (1 when loss and gradients were finite; the state is left unchanged
     otherwise, so a non-finite step can never reach a checkpoint). With
@@ -38,6 +53,7 @@ def make_train_step(config, schedule: optax.Schedule):
     loss_fn = get_loss(config.train.loss)
     margin = float(config.train.margin)
     model_config = config.model
+    check_model_inputs(config)
     branch_weight = float(config.train.get("branch_loss_weight", 0.0))
     if branch_weight < 0:
         raise ConfigError(f"train.branch_loss_weight={branch_weight}: expected 0 or more")
@@ -49,7 +65,7 @@ def make_train_step(config, schedule: optax.Schedule):
 
     def train_step(state, batch, rng, *, axis_name=None):
         model = build_model(model_config, axis_name=axis_name)
-        images, points = _flatten_frames(batch)
+        images, points, extra = _flatten_frames(batch)
         b, t = batch["images"].shape[:2]
         rng = jax.random.fold_in(rng, state.step)
         if axis_name is not None:
@@ -65,6 +81,7 @@ def make_train_step(config, schedule: optax.Schedule):
                 mutable=["batch_stats"],
                 rngs={"dropout": rng},
                 method="descriptor_and_branches" if branch_weight else None,
+                **extra,
             )
             desc, parts = out if branch_weight else (out, {})
             loss, active = loss_fn(desc.reshape(b, t, -1), margin)
@@ -102,15 +119,18 @@ def make_train_step(config, schedule: optax.Schedule):
 
 
 def make_embed_step(config):
-    """Returns `embed_step(variables, images, points, *, axis_name=None) -> float32 [B, D]`.
+    """Returns `embed_step(variables, images, points, *, axis_name=None, **extra) -> float32
+    [B, D]`.
 
     images float32 `[B, H, W, 3]` and points float32 `[B, P, 3]` as from
-    `preprocess.model_inputs`; inference mode (running BatchNorm statistics).
+    `preprocess.model_inputs`, extra: `range_images` when data.range_image asks
+    (`range_cache.lidar_extras`); inference mode (running BatchNorm statistics).
     """
+    check_model_inputs(config)
     model_config = config.model
 
-    def embed_step(variables, images, points, *, axis_name=None):
+    def embed_step(variables, images, points, *, axis_name=None, **extra):
         model = build_model(model_config, axis_name=axis_name)
-        return model.apply(variables, images, points, train=False)
+        return model.apply(variables, images, points, train=False, **extra)
 
     return embed_step

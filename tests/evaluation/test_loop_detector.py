@@ -70,3 +70,26 @@ def test_threshold_rejects_far_matches(setup):
     assert m is not None and m.index == 0
     with pytest.raises(DataError, match="uint8"):
         det.add(np.zeros((10, 10, 3), np.float32), frames[0][1])
+
+
+def test_range_image_models_get_the_range_image_of_the_full_scan(setup):
+    from lcpr_jax.baselines.range_image import project
+    from lcpr_jax.models import build_model
+    from lcpr_jax.train.state import init_variables
+
+    _, _, _, frames = setup
+    config = get_config("tiny+overlap_transformer")
+    config.data.num_points = 64
+    model = build_model(config.model)
+    variables = init_variables(model, jax.random.key(0), config.data.image_size, 64)
+    det = LoopDetector.from_variables(config, variables)
+    image, scan = frames[0]
+    r = config.data.range_image
+    ranges = project(scan, r.fov_up, r.fov_down, r.height, r.width, r.max_range)[None]
+    images, points = det.preprocess(image, scan)
+    forward = jax.jit(lambda v, i, p, r=None: model.apply(v, i, p, range_images=r))
+    expected = np.asarray(forward(variables, images, points, ranges))[0]
+    np.testing.assert_allclose(det.describe(image, scan), expected, atol=1e-6)
+    # Not the range image of the 64 resampled points, which is much emptier.
+    sparse = np.asarray(forward(variables, images, points))[0]
+    assert np.abs(sparse - expected).max() > 1e-3

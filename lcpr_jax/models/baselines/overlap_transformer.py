@@ -32,7 +32,7 @@ class EncoderLayer(nn.Module):
 
 
 class OverlapTransformer(nn.Module):
-    """Range image `[B, height, width]` computed inside from the points, then:
+    """Range image `[B, height, width]` (given, or computed inside from the points), then:
     convolutions with kernel (k, 1) and stride (s, 1) that collapse the height while
     keeping every column, a max over what height is left -> `[B, width, C]` column
     tokens; Dense to `token_dim`; a transformer over the columns; concat(tokens,
@@ -76,13 +76,29 @@ class OverlapTransformer(nn.Module):
             self.max_range,
         )
 
-    def __call__(self, images: jax.Array, points: jax.Array, train: bool = False) -> jax.Array:
-        return self.branch_descriptors(images, points, train)["points"]
+    # The data pipeline passes `range_images` (of the full scans) when data.range_image asks.
+    takes_range_images = True
+
+    def __call__(
+        self, images: jax.Array, points: jax.Array, train: bool = False, range_images=None
+    ) -> jax.Array:
+        return self.branch_descriptors(images, points, train, range_images)["points"]
 
     @nn.compact
-    def branch_descriptors(self, images, points, train: bool = False) -> dict:
-        """{"points": float32 `[B, output_dim]`}, L2-normalised."""
-        x = self.range_image(points)[..., None]  # [B, H, W, 1]
+    def branch_descriptors(self, images, points, train: bool = False, range_images=None) -> dict:
+        """{"points": float32 `[B, output_dim]`}, L2-normalised.
+
+        range_images: float32 `[B, height, width]` (metres, -1 empty) of the full scans, as
+        OverlapTransformer reads them; None projects the given `points` instead.
+        """
+        if range_images is None:
+            range_images = self.range_image(points)
+        elif range_images.shape[1:] != (self.height, self.width):
+            raise ValueError(
+                f"range images {range_images.shape[1:]}: expected ({self.height}, {self.width}) "
+                "from the model's height and width"
+            )
+        x = range_images[..., None]  # [B, H, W, 1]
         for i, (dim, k, s) in enumerate(
             zip(self.conv_dims, self.conv_kernels, self.conv_strides, strict=True)
         ):

@@ -1,5 +1,6 @@
 """OverlapTransformer: shapes, normalisation, yaw invariance by whole columns, one training run."""
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -74,3 +75,16 @@ def test_training_steps_lower_the_triplet_loss(setup):
     images, points, variables, _ = setup
     losses = helpers.triplet_losses(MODEL, variables, images, points)
     assert losses[0] > 0 and losses[-1] < losses[0]
+
+
+def test_given_range_images_replace_the_projection_of_the_points(setup):
+    images, points, variables, _ = setup
+    apply = jax.jit(lambda v, i, p, r=None: MODEL.apply(v, i, p, range_images=r))
+    desc = apply(variables, images, points)
+    ranges = jnp.asarray(project_batch(np.asarray(points) * 50.0, height=H, width=W))
+    np.testing.assert_allclose(apply(variables, images, points, ranges), desc, atol=1e-5)
+    # The points are then ignored: the range image (of the full scan) is the input.
+    other = apply(variables, images, _scan(6, 1), ranges)
+    np.testing.assert_allclose(other, desc, atol=1e-5)
+    with pytest.raises(ValueError, match=r"range images \(16, 45\): expected \(16, 90\)"):
+        apply(variables, images, points, ranges[:, :, :45])
