@@ -124,6 +124,10 @@ def test_variant_config_swaps_the_model_and_its_training_recipe():
     late = variant_config(config, CONFIG_FILE, "late_fusion")
     assert late.model.name == "late_fusion" and late.train.branch_loss_weight == 0.5
     assert late.train.batch_size == config.train.batch_size  # the rest of train stays
+    assert other.data.range_image.height == 0
+    ot = variant_config(config, CONFIG_FILE, "overlap_transformer")
+    assert (ot.data.range_image.height, ot.data.range_image.width) == (16, 90)  # tiny size
+    assert ot.data.root == "/elsewhere"
 
 
 @pytest.mark.slow
