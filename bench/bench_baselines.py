@@ -3,7 +3,8 @@
     .venv/bin/python bench/bench_baselines.py [--size default|tiny|paper] [--batch 8] [--rounds 3]
 
 Each model is the config variant `<size>+<baseline>` of configs/default.py (LCPR: `<size>`),
-jitted in eval mode on random standardised images and LiDAR-like points of that size.
+jitted in eval mode on random standardised images and LiDAR-like points of that size
+(overlap_transformer: plus their range images, which the cache holds precomputed).
 Models are timed round-robin (alternated, so machine load drifts hit all alike); the
 median and the fastest round are reported. Prints a table and one JSON line.
 """
@@ -44,6 +45,20 @@ def make_inputs(config, batch: int, seed: int = 0):
     return jnp.asarray(images), jnp.asarray(points.astype(np.float32))
 
 
+def range_images(config, points) -> dict:
+    """{"range_images": ...} for a model whose recipe reads them (overlap_transformer): in
+    training and evaluation they come precomputed from the cache, so the timed forward
+    excludes the projection, as there. {} otherwise."""
+    from lcpr_jax.baselines.range_image import project_batch
+    from lcpr_jax.data.range_cache import range_image_params
+
+    params = range_image_params(config.data)
+    if params is None:
+        return {}
+    scans = np.asarray(points) * config.data.point_scale
+    return {"range_images": jnp.asarray(project_batch(scans, **params))}
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--size", default="default", choices=["default", "tiny", "paper"])
@@ -70,13 +85,14 @@ def main():
         variables = jax.jit(lambda k, i, p, m=model: m.init(k, i, p, train=False))(
             key, images, points
         )
-        apply = jax.jit(lambda v, i, p, m=model: m.apply(v, i, p, train=False))
+        extra = range_images(config, points)
+        apply = jax.jit(lambda v, i, p, e, m=model: m.apply(v, i, p, train=False, **e))
         start = time.perf_counter()
-        apply(variables, images, points).block_until_ready()
+        apply(variables, images, points, extra).block_until_ready()
         compile_s[name] = time.perf_counter() - start
         num_params[name] = int(sum(x.size for x in jax.tree.leaves(variables["params"])))
-        runners[name] = lambda a=apply, v=variables, i=images, p=points: a(
-            v, i, p
+        runners[name] = lambda a=apply, v=variables, i=images, p=points, e=extra: a(
+            v, i, p, e
         ).block_until_ready()
 
     times = {name: [] for name in names}
