@@ -65,15 +65,7 @@ class LCPRNet(nn.Module):
             )
             self.image_encoder = encoder()
         if use_points:
-            self.point_embed = PointEmbed(
-                tuple(self.point_mlp_dims),
-                tuple(self.num_centres),
-                self.num_neighbours,
-                tuple(tuple(d) for d in self.stage_dims),
-                self.token_dim,
-                self.fps_start_index,
-                self.axis_name,
-            )
+            self.point_embed = PointEmbed.from_fields(self)
             self.point_encoder = encoder()
         if "image" in self.branches:
             self.image_vlad = vlad()

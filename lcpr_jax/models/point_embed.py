@@ -67,6 +67,21 @@ class PointEmbed(nn.Module):
     fps_start_index: int = 0
     axis_name: str | None = None
 
+    @classmethod
+    def from_fields(cls, owner: nn.Module) -> "PointEmbed":
+        """The PointEmbed of a network that declares the same point fields (point_mlp_dims,
+        num_centres, num_neighbours, stage_dims, token_dim, fps_start_index, axis_name),
+        e.g. LCPRNet and the late_fusion baseline; call it in the owner's `setup`."""
+        return cls(
+            tuple(owner.point_mlp_dims),
+            tuple(owner.num_centres),
+            owner.num_neighbours,
+            tuple(tuple(d) for d in owner.stage_dims),
+            owner.token_dim,
+            owner.fps_start_index,
+            owner.axis_name,
+        )
+
     @nn.compact
     def __call__(self, points: jax.Array, train: bool = False):
         """float32 `[B, N, 3]` -> (tokens `[B, S2, D]`, centres `[B, S2, 3]`), in FPS order."""

@@ -42,15 +42,7 @@ class LateFusion(nn.Module):
             self.axis_name,
         )
         self.image_gem = GeM()
-        self.point_embed = PointEmbed(
-            tuple(self.point_mlp_dims),
-            tuple(self.num_centres),
-            self.num_neighbours,
-            tuple(tuple(d) for d in self.stage_dims),
-            self.token_dim,
-            self.fps_start_index,
-            self.axis_name,
-        )
+        self.point_embed = PointEmbed.from_fields(self)
         self.point_proj = nn.Dense(self.point_dim, use_bias=False)
         self.point_bn = nn.BatchNorm(axis_name=self.axis_name)
         self.point_gem = GeM()
