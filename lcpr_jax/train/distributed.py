@@ -95,12 +95,40 @@ _BARRIERS = [0]
 _LOST_PEER_SIGNS = ("gloo", "connection closed", "connection reset", "heartbeat", "coordination")
 
 
+_STOPPING = threading.Lock()
+_RESTART = "stopping (start all processes again with the same command to resume)"
+
+
 def _stop(message: str) -> None:
     """Prints `error: ...` and exits at once: a normal exit would wait in JAX's shutdown
     barrier for the dead process and then abort with a core dump."""
+    if not _STOPPING.acquire(blocking=False):
+        # A lost peer may be seen twice at once (a failed collective in the main thread,
+        # the watchdog in its own): one sentence, one exit.
+        threading.Event().wait()
     sys.stdout.flush()
     print(f"error: {message}", file=sys.stderr, flush=True)
     os._exit(LOST_PEER_EXIT)
+
+
+def _runtime():
+    """JAX's private `jax._src.distributed` module, the one door to private API here.
+
+    jax 0.10.2 has no public handle on what this module needs, the coordinator's
+    key-value store and named barriers (the watchdog, `main_first`): `jax.distributed`
+    offers initialize/is_initialized/shutdown only, `multihost_utils.sync_global_devices`
+    is a collective (it hangs on a dead peer under NCCL), and `multihost_utils.live_devices`
+    is marked unstable and uses this same private client. Checked against jax 0.10.2;
+    revisit when JAX exposes the client.
+    """
+    from jax._src import distributed as runtime
+
+    return runtime
+
+
+def _client():
+    """The distributed runtime client of this process (`_runtime`)."""
+    return _runtime().global_state.client
 
 
 def start_watchdog(poll_seconds: float = 2.0, silence_seconds: float | None = None):
@@ -115,9 +143,7 @@ def start_watchdog(poll_seconds: float = 2.0, silence_seconds: float | None = No
     """
     if jax.process_count() == 1:
         return None
-    from jax._src import distributed as jax_distributed  # the client has no public handle
-
-    client = jax_distributed.global_state.client
+    client = _client()
     count, me = jax.process_count(), jax.process_index()
     silence = float(silence_seconds or _HEARTBEAT_TIMEOUT[0] / 2)
     peers = [p for p in range(count) if p != me]
@@ -131,8 +157,8 @@ def start_watchdog(poll_seconds: float = 2.0, silence_seconds: float | None = No
                 values = {k.rsplit("/", 1)[-1]: v for k, v in client.key_value_dir_get(_WATCH_KEY)}
             except Exception as err:  # the coordinator is gone
                 _stop(
-                    f"process {me} of {count}: lost the coordinator ({type(err).__name__}); "
-                    "stopping (start all processes again with the same command to resume)"
+                    f"process {me} of {count}: lost the coordinator "
+                    f"({type(err).__name__}); {_RESTART}"
                 )
             now = time.monotonic()
             for p in peers:
@@ -162,8 +188,7 @@ def stop_if_peer_lost(err: BaseException) -> None:
         first = str(err).strip().splitlines()[0][:160] if str(err).strip() else ""
         _stop(
             f"process {jax.process_index()} of {jax.process_count()}: a collective failed "
-            f"because another process is gone ({type(err).__name__}: {first}); stopping "
-            "(start all processes again with the same command to resume)"
+            f"because another process is gone ({type(err).__name__}: {first}); {_RESTART}"
         )
 
 
@@ -175,9 +200,7 @@ def main_first(name: str, fn, timeout_s: int = 6 * 3600):
     """
     if jax.process_count() == 1:
         return fn()
-    from jax._src import distributed as jax_distributed
-
-    client = jax_distributed.global_state.client
+    client = _client()
     _BARRIERS[0] += 1  # every process calls in the same order: ids match, never reused
     result = fn() if is_main() else None
     client.wait_at_barrier(f"lcpr_jax/{name}/{_BARRIERS[0]}", int(timeout_s * 1000))

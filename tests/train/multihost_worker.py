@@ -4,10 +4,12 @@ usage:
   multihost_worker.py train PORT NUM_PROCESSES PROCESS_ID WORKDIR CACHE_DIR
       joins the others on 127.0.0.1:PORT and trains the tiny config (train_and_evaluate,
       validation and checkpoints included) on the caches 00 (train) and 01 (validation).
-  multihost_worker.py reference WORKDIR CACHE_DIR NUM_PROCESSES
-      one process, one device: the same steps on the same global batches (the rows of
-      every process's TupleBatches, concatenated); writes WORKDIR/reference.npz
-      (final params and batch_stats, initial params, descriptors of 01).
+  multihost_worker.py reference WORKDIR CACHE_DIR NUM_PROCESSES [mesh]
+      one process: the same steps on the same global batches (the rows of every
+      process's TupleBatches, concatenated), on one device, or with `mesh` under the
+      shard_map driver over this process's devices (one per process of the pair: start it
+      with XLA_FLAGS=--xla_force_host_platform_device_count=NUM_PROCESSES); writes
+      WORKDIR/reference.npz (final params and batch_stats, initial params, descriptors of 01).
   multihost_worker.py collectives PORT NUM_PROCESSES PROCESS_ID [stuck]
       a psum over all processes every 0.2 s, printing "step i"; with `stuck`, process 0
       stops issuing collectives after the first (as if blocked in one forever).
@@ -104,12 +106,13 @@ def train(port, num, pid, workdir, cache_dir):
     print(f"result {pid} {result['step']} {result['val_max_f1']:.6f}", flush=True)
 
 
-def reference(workdir, cache_dir, num):
+def reference(workdir, cache_dir, num, mesh=False):
     import jax
 
     from lcpr_jax.data.tuples import TupleBatches
     from lcpr_jax.models import build_model
     from lcpr_jax.train import state as st
+    from lcpr_jax.train.devices import ShardMap, SingleDevice
     from lcpr_jax.train.steps import make_train_step
 
     config = multihost_config()
@@ -123,14 +126,20 @@ def reference(workdir, cache_dir, num):
     model = build_model(config.model)
     init_key, step_key = jax.random.split(jax.random.PRNGKey(int(config.seed)))
     variables = st.init_variables(model, init_key, config.data.image_size, config.data.num_points)
-    state = st.create_train_state(model, variables, st.make_optimizer(t, t.max_steps))
-    step = jax.jit(make_train_step(config, st.make_schedule(t, t.max_steps)))
+    train_step = make_train_step(config, st.make_schedule(t, t.max_steps))
+    if mesh:
+        assert jax.device_count() == num, f"start with {num} host devices: {jax.devices()}"
+    driver = ShardMap(train_step) if mesh else SingleDevice(train_step)
+    state = driver.put_state(
+        st.create_train_state(model, variables, st.make_optimizer(t, t.max_steps))
+    )
     for _ in range(t.max_steps):
         parts = [next(it) for it in per_process]
         batch = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
-        state, _ = step(state, batch, step_key)
+        state, _ = driver.step(state, driver.put_batch(batch), step_key)
     from lcpr_jax.evaluation.embed import embed_sequence
 
+    state = jax.device_get(driver.get_state(state))
     final = {"params": state.params, "batch_stats": state.batch_stats}
     desc = embed_sequence(model, final, caches[1], config.data, 8, False)
     leaves = jax.tree_util.tree_leaves_with_path(jax.device_get(final))
@@ -175,7 +184,7 @@ def main(argv):
     if mode == "train":
         train(argv[2], int(argv[3]), int(argv[4]), argv[5], argv[6])
     elif mode == "reference":
-        reference(argv[2], argv[3], int(argv[4]))
+        reference(argv[2], argv[3], int(argv[4]), len(argv) > 5 and argv[5] == "mesh")
     elif mode == "collectives":
         collectives(argv[2], int(argv[3]), int(argv[4]), len(argv) > 5 and argv[5] == "stuck")
     else:

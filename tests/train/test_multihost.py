@@ -39,11 +39,12 @@ class _Procs:
     def __init__(self, folder: Path, env=None):
         self.folder, self.procs, self.env = folder, {}, env or _env()
 
-    def start(self, name: str, *args) -> subprocess.Popen:
+    def start(self, name: str, *args, env=None) -> subprocess.Popen:
         out = (self.folder / f"{name}.out").open("w")
         err = (self.folder / f"{name}.err").open("w")
         cmd = [sys.executable, str(WORKER), *map(str, args)]
-        self.procs[name] = subprocess.Popen(cmd, stdout=out, stderr=err, env=self.env)
+        env = {**self.env, **(env or {})}
+        self.procs[name] = subprocess.Popen(cmd, stdout=out, stderr=err, env=env)
         return self.procs[name]
 
     def text(self, name: str, stream: str = "err") -> str:
@@ -72,21 +73,35 @@ def _worst(a: dict, b: dict) -> str:
 
 
 def test_two_processes_train_like_one_on_the_global_batch(tmp_path):
-    _train_two_processes_and_compare(tmp_path, "image")
+    """The image branch: two processes of one device each equal one device on the global
+    batch (3 SGD steps, within 1e-5)."""
+    _train_two_processes_and_compare(tmp_path, "image", mesh=False)
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    reason="known: with the point branch, params['point_embed']['mlp0']['kernel'] differs by "
-    "6.6e-4 (|value| 1.27) after 3 SGD steps, the image branch alone by 1e-7; not yet traced "
-    "(a guess: a near-tie in FPS/kNN resolved differently at batch 6 per device than 12)",
-    strict=False,
-)
 def test_two_processes_train_like_one_full_network(tmp_path):
-    _train_two_processes_and_compare(tmp_path, "image,points,fusion")
+    """The whole tiny network: two processes equal one process with the same 2-device mesh.
+
+    Not one device: with the point branch this training is chaotic in float32. Measured
+    (tests/train data, 3 SGD steps, |value| of the worst kernel 1.27): one process, one
+    device vs a 2-device mesh differs by 1.2e-7 after step 1, 4.4e-5 after step 2, 6.6e-4
+    after step 3; one device against itself with the initial params scaled by
+    1 + 1e-7 N(0, 1) differs by 1.9e-3. The same comparison in float64 (also in the
+    attention softmax, which jax.nn.dot_product_attention keeps in float32) differs by
+    1.1e-15, and replacing the point branch's ReLUs by softplus(20x)/20 brings float32 to
+    4.3e-7: ReLU inputs within rounding of 0 (and near-ties of the max over neighbours)
+    switch their gradient at summation-order-level differences, so no other summation order
+    (such as a batch split over devices) can match one device's to 1e-5 here. On the same
+    2-device mesh in one process every device sums the same rows in the same order
+    (measured: bit-identical results), which isolates what multi-process adds:
+    make_array_from_process_local_data, gloo collectives, cross-process BatchNorm,
+    checkpoints written by both processes. (tests/train/test_devices.py compares the mesh
+    with one device on better-conditioned data.)
+    """
+    _train_two_processes_and_compare(tmp_path, "image,points,fusion", mesh=True)
 
 
-def _train_two_processes_and_compare(tmp_path, branches: str):
+def _train_two_processes_and_compare(tmp_path, branches: str, mesh: bool):
     from tests.train.multihost_worker import multihost_config
 
     config = multihost_config(branches)
@@ -98,10 +113,15 @@ def _train_two_processes_and_compare(tmp_path, branches: str):
     procs, port = _Procs(tmp_path, _env(LCPR_MULTIHOST_BRANCHES=branches)), _free_port()
     try:
         # The single-process reference runs beside the pair (3 compilations, 2 cores).
-        procs.start("ref", "reference", ref_dir, cache, 2)
+        if mesh:
+            flags = {"XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
+            procs.start("ref", "reference", ref_dir, cache, 2, "mesh", env=flags)
+        else:
+            procs.start("ref", "reference", ref_dir, cache, 2)
         for pid in (0, 1):
             procs.start(f"p{pid}", "train", port, 2, pid, workdir, cache)
-        deadline = time.monotonic() + 300
+        # The full network takes about 4 min on 2 busy cores.
+        deadline = time.monotonic() + (600 if mesh else 300)
         for name in ("p0", "p1", "ref"):
             rc = procs.wait(name, deadline - time.monotonic())
             assert rc == 0, f"{name} exit {rc}:\n{procs.text(name)[-3000:]}"
@@ -118,7 +138,7 @@ def _train_two_processes_and_compare(tmp_path, branches: str):
     initial = {k: ref["initial" + k] for k in params}
     assert _max_diff({k: ref[k] for k in params}, initial) > 1e-3  # the check bites
     # Each process read half of every global batch; cross-process BatchNorm and mean
-    # gradients make the step that of one device on the whole batch.
+    # gradients make the step that of the reference on the whole batch.
     expected = {k: ref[k] for k in saved}
     assert _max_diff(saved, expected) < 1e-5, _worst(saved, expected)
     # evaluate.py's path: each process embeds a share of the frames, all-gathered.
