@@ -12,7 +12,8 @@ usage:
       WORKDIR/reference.npz (final params and batch_stats, initial params, descriptors of 01).
   multihost_worker.py collectives PORT NUM_PROCESSES PROCESS_ID [stuck]
       a psum over all processes every 0.2 s, printing "step i"; with `stuck`, process 0
-      stops issuing collectives after the first (as if blocked in one forever).
+      stops issuing collectives after the first (as if blocked in one forever). Runs
+      under distributed.supervise, as train.py --multihost does.
 """
 
 import os
@@ -150,6 +151,7 @@ def reference(workdir, cache_dir, num, mesh=False):
 
 
 def collectives(port, num, pid, stuck):
+    distributed.supervise()  # as train.py --multihost: the work runs in a child process
     distributed.initialize(
         f"127.0.0.1:{port}", num, pid, init_timeout=60, heartbeat_timeout=HEARTBEAT_S
     )

@@ -164,7 +164,8 @@ def _train_two_processes_and_compare(tmp_path, branches: str, mesh: bool):
 def test_killed_process_stops_the_other_with_a_clear_message(tmp_path, killed, stuck):
     """(1, False): a collective fails at once (gloo); (1, True): the survivor is blocked (as
     in an NCCL collective) and the heartbeat watchdog stops it; (0, False): the coordinator
-    dies and JAX's runtime stops the other process itself."""
+    dies, JAX's runtime ends the other with its fatal report, and that process's
+    supervisor (distributed.supervise) turns it into one sentence."""
     procs, port = _Procs(tmp_path), _free_port()
     survivor = f"p{1 - killed}"
     try:
@@ -185,15 +186,17 @@ def test_killed_process_stops_the_other_with_a_clear_message(tmp_path, killed, s
         procs.kill_all()
     err = procs.text(survivor)
     assert rc != 0 and elapsed < 30, (rc, elapsed, err[-2000:])
-    if killed == 0:  # JAX's own fatal error, raised without waiting for heartbeats
-        assert "another task died" in err, err[-2000:]
-        return
     lines = [line for line in err.splitlines() if line.startswith("error: ")]
     assert rc == 3 and len(lines) == 1, (rc, err[-2000:])
-    assert lines[0].startswith("error: process 0 of 2: ")
+    assert lines[0].startswith(f"error: process {1 - killed} of 2: "), lines
+    assert lines[0].endswith("to resume from the last checkpoint)"), lines
     if stuck:  # only the missed heartbeats can tell
         assert "process(es) [1] silent for 2 s" in lines[0], lines
-    assert "Traceback" not in err and "Check failure" not in err, err[-2000:]
+    if killed == 0:
+        assert "lost the coordinator" in lines[0], lines
+    # Neither a traceback nor the runtime's fatal report ("Terminating process because ...").
+    for sign in ("Traceback", "Check failure", "Terminating process", "GRPC"):
+        assert sign not in err, err[-2000:]
 
 
 @pytest.mark.parametrize(
@@ -209,3 +212,67 @@ def test_incomplete_or_wrong_process_flags_are_named(args, message):
 
     with pytest.raises(ConfigError, match=re.escape(message)):  # before any joining
         distributed.initialize(*args)
+
+
+def _relayed(chunks, monkeypatch, pause=0.0):
+    """What `distributed._relay` passes on (and reports) of `chunks` written to a pipe."""
+    import io
+    import threading
+
+    from lcpr_jax.train import distributed
+
+    monkeypatch.setattr(distributed, "_HOLD_S", 0.2)
+    read, write = os.pipe()
+
+    def feed():
+        for chunk in chunks:
+            os.write(write, chunk)
+            time.sleep(pause)
+        os.close(write)
+
+    thread = threading.Thread(target=feed)
+    thread.start()
+    out = io.BytesIO()
+    try:
+        report = distributed._relay(read, out)
+    finally:
+        thread.join()
+        os.close(read)
+    return out.getvalue(), report
+
+
+RUNTIME_WARNING = (
+    b"W1214 23:06:00.021532    6865 preemption_sync_manager.cc:147] Failed to retrieve "
+    b"preemption notice from coordination service: UNAVAILABLE: Socket closed\n"
+    b"Additional GRPC error information from remote target coordination_service:\n"
+)
+RUNTIME_FATAL = (
+    b"F1214 22:54:14.879200    3660 client.h:80] Terminating process because the JAX "
+    b"distributed service detected fatal errors. absl::Status: UNAVAILABLE: Failed to send "
+    b"RPC to coordination service.\n:UNKNOWN:Error received from peer\n"
+)
+
+
+def test_supervisor_drops_the_runtime_fatal_report_and_keeps_the_rest(monkeypatch):
+    chunks = [
+        b"lcpr_jax: joined as process 1 of 2\n",
+        b"\rtrain:  33%|###   | 1/3",  # a progress bar: sent before its line ends
+        b"\rtrain:  67%|###### | 2/3\n",
+        b"E",  # a line start that may be a runtime record: held until its line ends
+        b"poch 1 done\n",
+        RUNTIME_WARNING,
+        RUNTIME_FATAL,
+        b"anything after the fatal line\n",
+    ]
+    out, report = _relayed(chunks, monkeypatch, pause=0.02)
+    assert out == b"\rtrain:  33%|###   | 1/3\rtrain:  67%|###### | 2/3\nEpoch 1 done\n"
+    assert report["joined"] == "1 of 2" and not report["said"]
+    assert "Failed to send RPC to coordination service" in report["fatal"]
+
+
+def test_supervisor_passes_runtime_warnings_on_when_no_fatal_report_follows(monkeypatch):
+    out, report = _relayed([RUNTIME_WARNING, b"step 1\n"], monkeypatch, pause=0.5)
+    assert out == RUNTIME_WARNING + b"step 1\n"  # held for 0.2 s, then passed on
+    assert report["fatal"] is None
+    out, report = _relayed([RUNTIME_WARNING, b"error: process 0 of 2: gone\n"], monkeypatch)
+    assert out == b"error: process 0 of 2: gone\n" and report["said"]  # the child's sentence
