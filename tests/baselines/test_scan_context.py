@@ -68,6 +68,55 @@ def test_distance_matches_reference_and_finds_yaw():
     assert sc.distance(a, np.zeros_like(a)) == 1.0
 
 
+def _street_scans():
+    """Scans of a synthetic town street: a function of (frame, sensor yaw change in degrees)."""
+    from lcpr_jax.data.synthetic.generator import lidar_poses, plan_route
+    from lcpr_jax.data.synthetic.presets import CONDITIONS
+    from lcpr_jax.data.synthetic.scene import build_world
+    from lcpr_jax.data.synthetic.sensors import LidarSpec, RayScene, scan
+
+    route = plan_route("urban-loop", 5, 60)
+    world = build_world("urban", 5, route, grid=True)
+    scene = RayScene([world.static, world.dynamic(CONDITIONS["summer-noon"], 0)])
+    spec = LidarSpec(azimuth_steps=512)
+    poses = lidar_poses(route)
+
+    def at(frame, turn_deg=0.0):
+        a = np.deg2rad(turn_deg)
+        pose = poses[frame].copy()
+        turn = [[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]]
+        pose[:3, :3] = pose[:3, :3] @ turn  # about the sensor's z: positive turns left
+        return scan(scene, world, pose, spec, spec.directions(), np.random.default_rng(0))[:, :3]
+
+    return at
+
+
+def test_yaw_invariant_on_a_synthetic_street():
+    # The reverse column of the cross-scene benchmark relies on this: the same spot seen
+    # with the sensor turned (180 degrees, or any yaw) must stay far closer than another spot.
+    at = _street_scans()
+    points = at(3)
+    here = sc.describe(points)
+    other = sc.describe(at(23))  # about 40 m further along the street
+    far = sc.distance(here, other)
+    assert far > 0.5
+    # The same points turned by exactly 180 degrees (x, y negated): 30 sectors; only points
+    # on a sector edge (rays at azimuth 0 and 180 degrees) may land in the next sector.
+    half_turn = sc.describe(points * [-1, -1, 1])
+    assert sc.distance(here, half_turn) < 0.02
+    assert sc.yaw_shift(here, half_turn) == 30
+    key_change = np.linalg.norm(sc.ring_key(half_turn) - sc.ring_key(here))
+    assert key_change < 0.1 * np.linalg.norm(sc.ring_key(other) - sc.ring_key(here))
+    # Rays cast again from the turned sensor: other samples of the same surfaces.
+    flipped = sc.describe(at(3, 180.0))
+    assert sc.distance(here, flipped) < 0.02
+    assert sc.yaw_shift(here, flipped) == 30
+    turned = sc.describe(at(3, 37.0))  # not a whole number of 6-degree sectors
+    assert sc.distance(here, turned) < 0.3 * far
+    # The sensor turned left by 37 degrees sees the scene 37 degrees (about 6 sectors) right.
+    assert sc.yaw_shift(here, turned) == 60 - 6
+
+
 def test_loop_search_finds_revisit_after_turning():
     rng = np.random.default_rng(2)
     places = [_scan(rng, 1200) for _ in range(5)]

@@ -165,6 +165,15 @@ def test_routes_revisit_within_5m_after_50_frames(preset):
         i, j = np.argwhere(revisited)[len(np.argwhere(revisited)) // 2]
         turn = np.angle(np.exp(1j * (route.yaw[j] - route.yaw[i])))
         assert abs(turn) > np.deg2rad(150)  # driven the other way
+        # ... in its own lane, the other side of the street: 3.5 m left of the first pass,
+        # so the benchmark's reverse column is also a lane offset (Scan Context's polar
+        # bins cost more for that offset than for the 180-degree turn).
+        first, second = pos[route.pass_index == 0], pos[route.pass_index == 1]
+        nearest = np.linalg.norm(second[:, None] - first[None], axis=-1).argmin(axis=1)
+        yaw = route.yaw[route.pass_index == 0][nearest]
+        left = np.stack([-np.sin(yaw), np.cos(yaw)], axis=1)
+        side = np.einsum("nd,nd->n", second - first[nearest], left)
+        assert np.median(side) == pytest.approx(3.5, abs=0.5)
     if preset == "urban-offset":
         first, second = pos[route.pass_index == 0], pos[route.pass_index == 1]
         gap = np.linalg.norm(second[:, None] - first[None], axis=-1).min(axis=1)
