@@ -83,6 +83,7 @@ def main(argv):
         distributed.exit_on_error(err)
     except Exception as err:
         distributed.stop_if_peer_lost(err)  # a collective whose peer died: one sentence
+        distributed.exit_if_crashed(err)  # several processes: without the shutdown wait
         raise
     if not distributed.is_main():
         return

@@ -6,6 +6,7 @@ global device list, over which the shard_map driver builds its mesh.
 
 from __future__ import annotations
 
+import atexit
 import os
 import re
 import select
@@ -14,6 +15,7 @@ import subprocess
 import sys
 import threading
 import time
+import traceback
 
 import jax
 import numpy as np
@@ -97,6 +99,7 @@ def process_rows(n: int) -> tuple[int, int]:
 # Exit status of a process that stopped because another one died.
 LOST_PEER_EXIT = 3
 _WATCH_KEY = "lcpr_jax/watchdog"
+_FINISHED = "finished"  # the counter of a process that exits normally
 _HEARTBEAT_TIMEOUT = [DEFAULT_HEARTBEAT_TIMEOUT]  # as given to initialize
 _BARRIERS = [0]
 _LOST_PEER_SIGNS = ("gloo", "connection closed", "connection reset", "heartbeat", "coordination")
@@ -268,7 +271,9 @@ def start_watchdog(poll_seconds: float = 2.0, silence_seconds: float | None = No
     raises), and JAX's own reaction, once the heartbeat timeout has passed, is a fatal
     abort with a stack dump. Each process bumps a counter in the coordinator's key-value
     store every `poll_seconds` and watches the others' counters; without the coordinator
-    (process 0 died) JAX stops the other processes itself at once.
+    (process 0 died) the runtime ends the process, and `supervise` says so. At a normal
+    exit the thread stops first and leaves `_FINISHED` as its counter, so the others
+    neither wait for its beats nor take the coordinator's shutdown for a loss.
     """
     if jax.process_count() == 1:
         return None
@@ -276,22 +281,25 @@ def start_watchdog(poll_seconds: float = 2.0, silence_seconds: float | None = No
     count, me = jax.process_count(), jax.process_index()
     silence = float(silence_seconds or _HEARTBEAT_TIMEOUT[0] / 2)
     peers = [p for p in range(count) if p != me]
+    finishing = threading.Event()
 
     def watch():
         seen, changed, beat = {}, dict.fromkeys(peers, time.monotonic()), 0
-        while True:
+        while not finishing.is_set():
             beat += 1
             try:
                 client.key_value_set(f"{_WATCH_KEY}/{me}", str(beat), allow_overwrite=True)
                 values = {k.rsplit("/", 1)[-1]: v for k, v in client.key_value_dir_get(_WATCH_KEY)}
             except Exception as err:  # the coordinator is gone
+                if finishing.is_set():
+                    return
                 _stop(
                     f"process {me} of {count}: lost the coordinator "
                     f"({type(err).__name__}); {_RESTART}"
                 )
             now = time.monotonic()
             for p in peers:
-                if values.get(str(p)) != seen.get(p):
+                if values.get(str(p)) != seen.get(p) or values.get(str(p)) == _FINISHED:
                     seen[p], changed[p] = values.get(str(p)), now
             dead = [p for p in peers if now - changed[p] > silence]
             if dead:
@@ -299,10 +307,20 @@ def start_watchdog(poll_seconds: float = 2.0, silence_seconds: float | None = No
                     f"process {me} of {count}: process(es) {dead} silent for {silence:.0f} s "
                     f"(died, were killed or hang); {_RESTART}"
                 )
-            time.sleep(poll_seconds)
+            finishing.wait(poll_seconds)
+
+    def finish():
+        # Registered after JAX's own exit handler, so run before it shuts the client down.
+        finishing.set()
+        thread.join(timeout=5)
+        try:
+            client.key_value_set(f"{_WATCH_KEY}/{me}", _FINISHED, allow_overwrite=True)
+        except Exception:
+            pass  # the coordinator is gone already: nobody is left to tell
 
     thread = threading.Thread(target=watch, name="lcpr-peer-watchdog", daemon=True)
     thread.start()
+    atexit.register(finish)
     return thread
 
 
@@ -376,6 +394,20 @@ def define_flags():
         start_watchdog()
 
     return init_from_flags
+
+
+def exit_if_crashed(err: BaseException) -> None:
+    """In a multi-process run, prints `err` with its traceback and exits at once with
+    status 1 (returns otherwise).
+
+    A normal exit would wait in JAX's shutdown barrier, which the other processes, blocked
+    in their next collective with this one, never reach (until its 300 s timeout); gone at
+    once, this process's sockets close and the others stop with one sentence.
+    """
+    if jax.process_count() == 1:
+        return
+    traceback.print_exception(err)
+    exit_on_error(err, 1)
 
 
 def exit_on_error(err: BaseException, code: int = 2) -> None:

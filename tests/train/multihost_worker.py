@@ -10,10 +10,11 @@ usage:
       shard_map driver over this process's devices (one per process of the pair: start it
       with XLA_FLAGS=--xla_force_host_platform_device_count=NUM_PROCESSES); writes
       WORKDIR/reference.npz (final params and batch_stats, initial params, descriptors of 01).
-  multihost_worker.py collectives PORT NUM_PROCESSES PROCESS_ID [stuck]
+  multihost_worker.py collectives PORT NUM_PROCESSES PROCESS_ID [stuck|raise]
       a psum over all processes every 0.2 s, printing "step i"; with `stuck`, process 0
-      stops issuing collectives after the first (as if blocked in one forever). Runs
-      under distributed.supervise, as train.py --multihost does.
+      stops issuing collectives after the first (as if blocked in one forever); with
+      `raise`, process 1 raises after the first (handled as train.py does). Runs under
+      distributed.supervise, as train.py --multihost does.
 """
 
 import os
@@ -150,7 +151,7 @@ def reference(workdir, cache_dir, num, mesh=False):
     np.savez(Path(workdir) / "reference.npz", descriptors_01=desc, **flat)
 
 
-def collectives(port, num, pid, stuck):
+def collectives(port, num, pid, mode):
     distributed.supervise()  # as train.py --multihost: the work runs in a child process
     distributed.initialize(
         f"127.0.0.1:{port}", num, pid, init_timeout=60, heartbeat_timeout=HEARTBEAT_S
@@ -173,11 +174,14 @@ def collectives(port, num, pid, stuck):
             value = float(distributed.local_copy(total(x))[0])
             assert value == num * (num + 1) / 2, value
             print(f"step {i}", flush=True)
-            if stuck and pid == 0:
+            if mode == "stuck" and pid == 0:
                 time.sleep(3600)  # a collective that never returns (NCCL waits forever)
+            if mode == "raise" and pid == 1:
+                raise RuntimeError("process 1 raises (a bug in one process)")
             time.sleep(0.2)
     except Exception as err:
         distributed.stop_if_peer_lost(err)
+        distributed.exit_if_crashed(err)
         raise
 
 
@@ -188,7 +192,7 @@ def main(argv):
     elif mode == "reference":
         reference(argv[2], argv[3], int(argv[4]), len(argv) > 5 and argv[5] == "mesh")
     elif mode == "collectives":
-        collectives(argv[2], int(argv[3]), int(argv[4]), len(argv) > 5 and argv[5] == "stuck")
+        collectives(argv[2], int(argv[3]), int(argv[4]), argv[5] if len(argv) > 5 else "")
     else:
         raise SystemExit(f"unknown mode {mode!r}")
 

@@ -16,7 +16,7 @@ import pytest
 
 from lcpr_jax.train.checkpoints import load_variables
 from lcpr_jax.train.metrics_log import read_metrics
-from tests.train.tiny_data import write_tiny_cache
+from tests.train.tiny_data import REPO, write_tiny_cache
 
 WORKER = Path(__file__).resolve().parent / "multihost_worker.py"
 
@@ -39,12 +39,14 @@ class _Procs:
     def __init__(self, folder: Path, env=None):
         self.folder, self.procs, self.env = folder, {}, env or _env()
 
-    def start(self, name: str, *args, env=None) -> subprocess.Popen:
+    def start(self, name: str, *args, env=None, script=WORKER) -> subprocess.Popen:
         out = (self.folder / f"{name}.out").open("w")
         err = (self.folder / f"{name}.err").open("w")
-        cmd = [sys.executable, str(WORKER), *map(str, args)]
+        cmd = [sys.executable, str(script), *map(str, args)]
         env = {**self.env, **(env or {})}
-        self.procs[name] = subprocess.Popen(cmd, stdout=out, stderr=err, env=env)
+        self.procs[name] = subprocess.Popen(
+            cmd, stdout=out, stderr=err, env=env, cwd=REPO, stdin=subprocess.DEVNULL
+        )
         return self.procs[name]
 
     def text(self, name: str, stream: str = "err") -> str:
@@ -160,6 +162,59 @@ def _train_two_processes_and_compare(tmp_path, branches: str, mesh: bool):
     assert scored == pytest.approx(records[-1]["val_max_f1"], abs=1e-9)
 
 
+@pytest.mark.slow
+def test_train_resume_and_evaluate_commands_over_two_processes(tmp_path):
+    """train.py --multihost twice (the second run resumes from the first's checkpoint),
+    then evaluate.py --multihost, each as two processes on 127.0.0.1, on the synthetic
+    world generated under tmp_path (process 0 first, the other after it). The image
+    branch only, to keep three rounds of compilation in a few minutes."""
+    workdir, data = tmp_path / "run", tmp_path / "data"
+    common = [
+        "--config=configs/default.py:tiny",
+        f"--config.data.root={data}",
+        "--config.model.branches=('image',)",
+        "--config.eval.scan_context=False",
+    ]
+    train = [
+        *common,
+        f"--workdir={workdir}",
+        "--config.train.checkpoint_every=2",
+        "--config.train.eval_every=2",
+    ]
+
+    def run_pair(tag: str, script: str, *args, timeout: float = 400) -> list[str]:
+        procs, port = _Procs(tmp_path), _free_port()
+        flags = ["--multihost", f"--coordinator=127.0.0.1:{port}", "--num_processes=2"]
+        try:
+            for pid in (0, 1):
+                procs.start(
+                    f"{tag}{pid}", *args, *flags, f"--process_id={pid}", script=REPO / script
+                )
+            deadline = time.monotonic() + timeout
+            for pid in (0, 1):
+                rc = procs.wait(f"{tag}{pid}", deadline - time.monotonic())
+                assert rc == 0, f"{tag}{pid} exit {rc}:\n{procs.text(f'{tag}{pid}')[-3000:]}"
+        finally:
+            procs.kill_all()
+        return [procs.text(f"{tag}{pid}", "out") for pid in (0, 1)]
+
+    out = run_pair("train", "train.py", *train, "--config.train.max_steps=2")
+    assert "done: step 2" in out[0] and "done:" not in out[1]
+    out = run_pair("resume", "train.py", *train, "--config.train.max_steps=4")
+    assert "done: step 4" in out[0] and "done:" not in out[1]
+    records = read_metrics(workdir)
+    # Resumed at step 2: step 1 logged once (logging is every 10 steps, plus first and last).
+    assert [r["step"] for r in records if "loss" in r] == [1, 2, 4]
+    assert [r["step"] for r in records if "val_max_f1" in r] == [2, 4]
+    assert sorted(int(d.name) for d in (workdir / "checkpoints").iterdir()) == [2, 4]
+
+    out = run_pair("eval", "evaluate.py", f"--workdir={workdir}", "--checkpoint=latest", *common)
+    assert "wrote " in out[0] and "wrote " not in out[1]
+    results = json.loads((workdir / "eval" / "results.json").read_text())
+    scored = results["methods"][results["primary"]]["01"]["max_f1"]
+    assert scored == pytest.approx(records[-1]["val_max_f1"], abs=1e-9)
+
+
 @pytest.mark.parametrize("killed, stuck", [(1, False), (1, True), (0, False)])
 def test_killed_process_stops_the_other_with_a_clear_message(tmp_path, killed, stuck):
     """(1, False): a collective fails at once (gloo); (1, True): the survivor is blocked (as
@@ -197,6 +252,24 @@ def test_killed_process_stops_the_other_with_a_clear_message(tmp_path, killed, s
     # Neither a traceback nor the runtime's fatal report ("Terminating process because ...").
     for sign in ("Traceback", "Check failure", "Terminating process", "GRPC"):
         assert sign not in err, err[-2000:]
+
+
+def test_a_process_that_raises_stops_the_others_at_once(tmp_path):
+    """An exception in one process (handled as train.py does) ends it with its traceback
+    at once, not after JAX's shutdown barrier timeout, so the other stops with one sentence."""
+    procs, port = _Procs(tmp_path), _free_port()
+    try:
+        for pid in (0, 1):
+            procs.start(f"p{pid}", "collectives", port, 2, pid, "raise")
+        rc = {name: procs.wait(name, 60) for name in ("p1", "p0")}
+    finally:
+        procs.kill_all()
+    assert rc["p1"] == 1 and "RuntimeError: process 1 raises" in procs.text("p1"), rc
+    err = procs.text("p0")
+    lines = [line for line in err.splitlines() if line.startswith("error: ")]
+    assert rc["p0"] == 3 and len(lines) == 1, (rc, err[-2000:])
+    assert lines[0].startswith("error: process 0 of 2: "), lines
+    assert "Traceback" not in err, err[-2000:]
 
 
 @pytest.mark.parametrize(
