@@ -51,6 +51,8 @@ def make_train_step(config, schedule: optax.Schedule):
     each branch's loss, and `loss_<branch>` reports each branch's own loss.
     """
     loss_fn = get_loss(config.train.loss)
+    # batch_hard mines negatives among all tuples of the batch: over devices, the global one.
+    batch_wide = config.train.loss == "batch_hard"
     margin = float(config.train.margin)
     model_config = config.model
     check_model_inputs(config)
@@ -71,6 +73,15 @@ def make_train_step(config, schedule: optax.Schedule):
         if axis_name is not None:
             rng = jax.random.fold_in(rng, lax.axis_index(axis_name))
 
+        def tuples(desc):
+            desc = desc.reshape(b, t, -1)
+            if axis_name is not None and batch_wide:
+                # Negatives from the whole global batch, as on one device. Every device
+                # then holds the global loss, and the gather's transpose sums the devices'
+                # cotangents, so the pmean of the gradients below is the global gradient.
+                desc = lax.all_gather(desc, axis_name, tiled=True)
+            return desc
+
         def compute_loss(params):
             variables = {"params": params, "batch_stats": state.batch_stats}
             out, updates = model.apply(
@@ -84,9 +95,9 @@ def make_train_step(config, schedule: optax.Schedule):
                 **extra,
             )
             desc, parts = out if branch_weight else (out, {})
-            loss, active = loss_fn(desc.reshape(b, t, -1), margin)
+            loss, active = loss_fn(tuples(desc), margin)
             branch_losses = {
-                f"loss_{name}": loss_fn(part.reshape(b, t, -1), margin)[0]
+                f"loss_{name}": loss_fn(tuples(part), margin)[0]
                 for name, part in sorted(parts.items())
             }
             total = loss + branch_weight * sum(branch_losses.values())

@@ -1,6 +1,6 @@
 """Run in a subprocess with 2 host devices: single vs pmap vs shard_map train steps.
 
-Prints one JSON line: max |param| and |batch_stats| differences after two steps, and
+usage: multi_device_check.py [BRANCHES [LOSS]]. Prints one JSON line: max |param| and |batch_stats| differences after two steps, and
 the error for a batch that does not divide by the device count.
 """
 
@@ -27,10 +27,11 @@ def max_diff(a, b):
     return float(max(leaves)) if leaves else 0.0
 
 
-def main(branches: str):
+def main(branches: str, loss: str):
     assert jax.device_count() == 2, jax.devices()
     config = tiny_config(optimizer="sgd", learning_rate=0.05, momentum=0.5, weight_decay=5e-4)
     config.model.branches = tuple(branches.split(","))
+    config.train.loss = loss
     model = build_model(config.model)
     variables = state.init_variables(
         model, jax.random.PRNGKey(0), config.data.image_size, config.data.num_points
@@ -80,4 +81,7 @@ def main(branches: str):
 
 
 if __name__ == "__main__":
-    main(sys.argv[1] if len(sys.argv) > 1 else "image,points,fusion")
+    main(
+        sys.argv[1] if len(sys.argv) > 1 else "image,points,fusion",
+        sys.argv[2] if len(sys.argv) > 2 else "lazy_triplet",
+    )

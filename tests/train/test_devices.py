@@ -11,10 +11,10 @@ import pytest
 SCRIPT = Path(__file__).resolve().parent / "multi_device_check.py"
 
 
-def _run(branches: str) -> dict:
+def _run(branches: str, loss: str = "lazy_triplet") -> dict:
     env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
     proc = subprocess.run(
-        [sys.executable, str(SCRIPT), branches],
+        [sys.executable, str(SCRIPT), branches, loss],
         env=env,
         capture_output=True,
         text=True,
@@ -38,6 +38,12 @@ def test_pmap_and_shard_map_equal_single_device_image_branch():
     # The image branch alone (BatchNorm in the conv stem and NeXtVLAD) keeps the three
     # compilations within the test budget; the full network is the slow test below.
     _check(_run("image"))
+
+
+def test_batch_hard_mines_negatives_over_the_whole_global_batch():
+    # batch_hard takes negatives from every tuple of the batch: each device must see the
+    # other devices' descriptors too (it saw only its own share before: loss 0.78 vs 0.98).
+    _check(_run("image", loss="batch_hard"))
 
 
 @pytest.mark.slow
