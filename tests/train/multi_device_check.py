@@ -1,7 +1,8 @@
 """Run in a subprocess with 2 host devices: single vs pmap vs shard_map train steps.
 
-usage: multi_device_check.py [BRANCHES [LOSS]]. Prints one JSON line: max |param| and |batch_stats| differences after two steps, and
-the error for a batch that does not divide by the device count.
+usage: multi_device_check.py [BRANCHES [LOSS]]. Prints one JSON line: max |param| and
+|batch_stats| differences after two steps, and the error for a batch that does not divide
+by the device count.
 """
 
 import json
