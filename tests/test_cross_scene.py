@@ -97,6 +97,10 @@ def test_markdown_has_recall_only_for_recall_columns_and_names_shortfalls():
     # The image branch beats LCPR on the waterway, and the table says so.
     assert bt.shortfalls(bench) == ["water: image branch max F1 0.700 >= LCPR 0.500"]
     assert "not ahead on: water: image branch" in table
+    # So does a baseline run that beats it.
+    bench["methods"]["overlap_transformer"] = {"same": {**bench["methods"]["LCPR"]["same"],
+                                                        "max_f1": 0.95}}  # fmt: skip
+    assert bt.shortfalls(bench)[0] == "same: overlap_transformer max F1 0.950 >= LCPR 0.900"
     assert "Wall time: 2.0 min" in table
 
 

@@ -9,8 +9,6 @@ from lcpr_jax.errors import ConfigError
 
 PRIMARY = "LCPR"
 SCAN_CONTEXT = "Scan Context"
-# Single-branch rows the fused descriptor should beat (with Scan Context).
-COMPARED = ("image branch", "point branch", "fusion branch", SCAN_CONTEXT)
 
 
 @dataclass(frozen=True)
@@ -78,14 +76,15 @@ def merge(columns: list[Column], results: dict[str, dict]) -> dict:
 
 
 def shortfalls(bench: dict) -> list[str]:
-    """Where the fused descriptor is not ahead: "column: row max F1 x >= LCPR y" lines."""
+    """Where the fused descriptor is not ahead of another row (a branch, Scan Context, the
+    untrained network, a baseline or ablation run): "column: row max F1 x >= LCPR y" lines."""
     methods = bench["methods"]
     out = []
     for col in bench["columns"]:
         ours = methods.get(PRIMARY, {}).get(col)
         if ours is None:
             continue
-        for row in COMPARED:
+        for row in (r for r in methods if r != PRIMARY):
             other = methods.get(row, {}).get(col)
             if other is not None and other["max_f1"] >= ours["max_f1"]:
                 out.append(
