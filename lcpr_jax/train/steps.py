@@ -110,7 +110,7 @@ def make_train_step(config, schedule: optax.Schedule):
             grads, loss, active, branch_losses = lax.pmean(
                 (grads, loss, active, branch_losses), axis_name
             )
-        grad_norm = optax.global_norm(grads)
+        grad_norm = optax.tree.norm(grads)
         new_state = state.apply_gradients(
             grads=grads, batch_stats=updates.get("batch_stats", state.batch_stats)
         )
