@@ -10,7 +10,6 @@ median and the fastest round are reported. Prints a table and one JSON line.
 """
 
 import argparse
-import importlib.util
 import json
 import statistics
 import time
@@ -20,16 +19,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from lcpr_jax.config_file import load_module
 from lcpr_jax.models import build_model
 
 REPO = Path(__file__).resolve().parents[1]
-
-
-def load_config_module():
-    spec = importlib.util.spec_from_file_location("lcpr_config", REPO / "configs" / "default.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def make_inputs(config, batch: int, seed: int = 0):
@@ -67,7 +60,7 @@ def main():
     parser.add_argument("--models", default="", help="comma-separated subset, e.g. lcpr,netvlad")
     args = parser.parse_args()
 
-    cfg = load_config_module()
+    cfg = load_module(REPO / "configs" / "default.py")
     size = "" if args.size == "default" else args.size
     names = ["lcpr", *cfg.BASELINES]
     if args.models:

@@ -8,7 +8,6 @@ train-mode forward + backward step of each; prints a table, achieved GFLOP/s
 """
 
 import argparse
-import importlib.util
 import json
 import sys
 import time
@@ -21,6 +20,7 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from lcpr_jax.config_file import load_config  # noqa: E402
 from lcpr_jax.models import build_model  # noqa: E402
 from lcpr_jax.models.summary import flops_of  # noqa: E402
 from lcpr_jax.ops import farthest_point_sample, gather_points, knn_indices  # noqa: E402
@@ -29,14 +29,6 @@ from tests.models.torch_helpers import t, torch_net  # noqa: E402
 from tests.reference import lcpr_torch  # noqa: E402
 
 PRACTICAL_PEAK = "55-66 GFLOP/s (fp32 4096x1024x1024 matmul, NOTES.md)"
-
-
-def load_config(spec: str):
-    path, _, variant = spec.partition(":")
-    module_spec = importlib.util.spec_from_file_location("bench_config", ROOT / path)
-    module = importlib.util.module_from_spec(module_spec)
-    module_spec.loader.exec_module(module)
-    return module.get_config(variant)
 
 
 def loss_jax(desc):
@@ -123,7 +115,7 @@ def main():
     )
     args = parser.parse_args()
     torch.set_num_threads(max(1, torch.get_num_threads()))
-    cfg = load_config(args.config)
+    cfg = load_config(args.config, root=ROOT)
     model = build_model(cfg.model)
     batches = [int(b) for b in args.batches.split(",")]
     images, points = random_inputs(cfg, batch=max(batches + [args.train_batch]), seed=0)

@@ -15,14 +15,8 @@ GPU memory at eval batch 16; no training.
 from configs import default
 
 
-def _sized(variant: str) -> str:
-    """`variant` on the paper size unless it names `tiny` (tests, CPU smoke runs)."""
-    parts = [p for p in (variant or "").split("+") if p]
-    return "+".join(parts if "tiny" in parts else ["paper", *parts])
-
-
 def get_config(variant: str = ""):
-    config = default.get_config(_sized(variant))
+    config = default.get_config(default.paper_sized(variant))
     config.data.format = "generic"
     config.data.root = "data/campus"
     config.data.train_sequences = ("00",)

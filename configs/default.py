@@ -351,6 +351,13 @@ def _eval_config() -> ml_collections.ConfigDict:
     return e
 
 
+def paper_sized(variant: str) -> str:
+    """`variant` on the paper size unless it names `tiny` (tests, CPU smoke runs): what the
+    dataset recipes (kitti.py, nclt.py, usvinland.py, campus.py) build on."""
+    parts = [p for p in (variant or "").split("+") if p]
+    return "+".join(parts if "tiny" in parts else ["paper", *parts])
+
+
 def get_config(variant: str = "") -> ml_collections.ConfigDict:
     """Returns the config for `variant`: a size ("", "paper", "tiny") plus ablations."""
     parts = [p for p in (variant or "").split("+") if p]

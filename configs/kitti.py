@@ -22,14 +22,8 @@ configs/kitti.py:tiny swaps the paper size for the tiny one (smoke runs on a CPU
 from configs import default
 
 
-def _sized(variant: str) -> str:
-    """`variant` on the paper size unless it names `tiny` (tests, CPU smoke runs)."""
-    parts = [p for p in (variant or "").split("+") if p]
-    return "+".join(parts if "tiny" in parts else ["paper", *parts])
-
-
 def get_config(variant: str = ""):
-    config = default.get_config(_sized(variant))
+    config = default.get_config(default.paper_sized(variant))
     config.data.format = "kitti"
     config.data.root = "data/kitti/dataset"
     config.data.train_sequences = ("03", "04", "07", "09", "10")

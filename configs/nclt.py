@@ -18,14 +18,8 @@ DATABASE = ("2012-01-08", "2012-01-15")
 QUERIES = ("2012-02-05", "2012-06-15", "2012-12-01", "2013-02-23")
 
 
-def _sized(variant: str) -> str:
-    """`variant` on the paper size unless it names `tiny` (tests, CPU smoke runs)."""
-    parts = [p for p in (variant or "").split("+") if p]
-    return "+".join(parts if "tiny" in parts else ["paper", *parts])
-
-
 def get_config(variant: str = ""):
-    config = default.get_config(_sized(variant))
+    config = default.get_config(default.paper_sized(variant))
     config.data.format = "nclt"
     config.data.root = "data/nclt"
     config.data.train_sequences = DATABASE

@@ -20,14 +20,8 @@ checkpoint and input sizes).
 from configs import default
 
 
-def _sized(variant: str) -> str:
-    """`variant` on the paper size unless it names `tiny` (tests, CPU smoke runs)."""
-    parts = [p for p in (variant or "").split("+") if p]
-    return "+".join(parts if "tiny" in parts else ["paper", *parts])
-
-
 def get_config(variant: str = ""):
-    config = default.get_config(_sized(variant))
+    config = default.get_config(default.paper_sized(variant))
     config.data.format = "generic"
     config.data.root = "data/usvinland"
     # Training happens on KITTI (configs/kitti.py); these only matter if you fine-tune here.

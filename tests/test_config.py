@@ -1,22 +1,10 @@
 """The config variants of configs/default.py."""
 
-import importlib.util
-
 import pytest
 
-from tests.conftest import REPO_ROOT
+from configs import default
 
-
-def _load_get_config():
-    spec = importlib.util.spec_from_file_location(
-        "lcpr_default_config", REPO_ROOT / "configs" / "default.py"
-    )
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-CONFIG = _load_get_config()
+CONFIG = default
 
 
 def test_paper_sizes_match_design():

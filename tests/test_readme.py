@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 
+from lcpr_jax.config_file import load_config
 from tests.conftest import REPO_ROOT
 
 README = (REPO_ROOT / "README.md").read_text()
@@ -45,14 +46,6 @@ def _source_of(argv: list[str]) -> tuple[str, list[str]]:
     return script.read_text(), argv[2:]
 
 
-def _load_config(spec: str):
-    path, _, variant = spec.partition(":")
-    module_spec = importlib.util.spec_from_file_location("readme_config", REPO_ROOT / path)
-    module = importlib.util.module_from_spec(module_spec)
-    module_spec.loader.exec_module(module)
-    return module.get_config(variant)
-
-
 def test_the_readme_shows_commands():
     assert len(COMMANDS) >= 15
 
@@ -64,7 +57,7 @@ def test_command_names_real_entry_points_configs_keys_and_flags(command):
     config_spec = next((a.split("=", 1)[1] for a in args if a.startswith("--config=")), None)
     if "--config" in args:
         config_spec = args[args.index("--config") + 1]
-    config = _load_config(config_spec or "configs/default.py")
+    config = load_config(config_spec or "configs/default.py", root=REPO_ROOT)
     for arg in args:
         if arg.startswith("--config."):
             key = arg[len("--config.") :].split("=", 1)[0]

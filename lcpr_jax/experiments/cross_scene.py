@@ -7,28 +7,16 @@ evaluate every column with its protocol, write <workdir>/benchmark.md and benchm
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
 import sys
 import time
 from pathlib import Path
 
-from lcpr_jax.errors import ConfigError
+from lcpr_jax.config_file import load_config
 from lcpr_jax.experiments import benchmark_table
 
 LCPR_DIR = "lcpr"  # the main run's folder inside the workdir
-
-
-def _load_config_file(path: str, variant: str):
-    if not Path(path).is_file() and ":" in path:
-        path = path.rpartition(":")[0]  # config_flags names the file with its :variant
-    spec = importlib.util.spec_from_file_location("lcpr_benchmark_config", path)
-    if spec is None or not Path(path).is_file():
-        raise ConfigError(f"config file {path}: not found, expected e.g. configs/cross_scene.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module.get_config(variant)
 
 
 def variant_config(config, config_file: str, variant: str):
@@ -40,7 +28,7 @@ def variant_config(config, config_file: str, variant: str):
 
     base = str(config.get("variant", "") or "")
     size = [p for p in base.split("+") if p in ("paper", "tiny")]
-    other = _load_config_file(config_file, "+".join([*size, variant]))
+    other = load_config(config_file, "+".join([*size, variant]))
     out = ml_collections.ConfigDict(config.to_dict())
     out.model = ml_collections.ConfigDict(other.model.to_dict())
     out.train.branch_loss_weight = other.train.get("branch_loss_weight", 0.0)

@@ -141,14 +141,7 @@ def write_generic_sequence(root: Path, sequence: str = "run1", num_frames: int =
 
 
 def get_config(variant: str = ""):
-    """`configs/default.py:get_config(variant)` (configs/ is not a package)."""
-    import importlib.util
+    """`configs/default.py:get_config(variant)`."""
+    from configs import default
 
-    from tests.conftest import REPO_ROOT
-
-    spec = importlib.util.spec_from_file_location(
-        "lcpr_default_config", REPO_ROOT / "configs" / "default.py"
-    )
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module.get_config(variant)
+    return default.get_config(variant)

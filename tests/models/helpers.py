@@ -1,18 +1,9 @@
 """Shared helpers of the model tests: the project config and random network inputs."""
 
-import importlib.util
-
 import jax.numpy as jnp
 import numpy as np
 
-from tests.conftest import REPO_ROOT
-
-_spec = importlib.util.spec_from_file_location(
-    "lcpr_configs_default", REPO_ROOT / "configs" / "default.py"
-)
-_configs = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(_configs)
-get_config = _configs.get_config
+from configs.default import get_config  # noqa: F401 (the model tests' config)
 
 
 def random_inputs(config, batch: int, seed: int):

@@ -1,18 +1,14 @@
 """Baselines through build_model and the config variants: output shape == descriptor_dim."""
 
-import importlib.util
-
 import jax
 import jax.numpy as jnp
 import pytest
 
+from configs import default
 from lcpr_jax.errors import ConfigError
 from lcpr_jax.models import build_model, descriptor_dim
-from tests.conftest import REPO_ROOT
 
-_spec = importlib.util.spec_from_file_location("lcpr_config", REPO_ROOT / "configs" / "default.py")
-CONFIG = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(CONFIG)
+CONFIG = default
 NAMES = sorted(CONFIG.BASELINES)
 
 
