@@ -5,10 +5,10 @@ import math
 import jax
 import numpy as np
 import pytest
+import torch
 
 from lcpr_jax.models.baselines import NetVLAD
 
-torch = pytest.importorskip("torch")
 F = torch.nn.functional
 
 B, N, D, K, OUT = 3, 40, 8, 4, 6
