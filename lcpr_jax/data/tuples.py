@@ -223,7 +223,6 @@ class TupleBatches:
         self.translation_m = float(data_config.augment_translation_m)
         self.colour_jitter = float(data_config.augment_color_jitter)
         self.prefetch = int(data_config.prefetch)
-        self.data_config = data_config
         self.with_range_images = range_image_params(data_config) is not None
         if self.with_range_images:
             for c in caches:
@@ -304,6 +303,10 @@ class TupleBatches:
         cache, local = self._locate(gid)
         return cache.images[local], cache.points[local]
 
+    def _range_image(self, gid: int) -> np.ndarray:
+        cache, local = self._locate(gid)
+        return np.asarray(cache.range_images[local], np.float32)  # present: checked in __init__
+
     def make_batch(self, epoch: int, batch: int) -> dict:
         ids, rng = self.tuple_ids(epoch, batch)
         first_img, first_pts = self._frame(int(ids[0, 0]))
@@ -322,10 +325,7 @@ class TupleBatches:
             # Not augmented: OverlapTransformer's descriptor does not change under a yaw
             # turn by whole columns, and a translation has no range-image equivalent.
             batch["range_images"] = np.stack(
-                [
-                    lidar_extras(*self._locate(int(gid)), self.data_config)["range_images"]
-                    for gid in ids.ravel()
-                ]
+                [self._range_image(int(gid)) for gid in ids.ravel()]
             ).reshape(ids.shape + self.caches[0].range_images.shape[1:])
         return batch
 

@@ -42,6 +42,7 @@ class LoopDetector:
         from lcpr_jax.evaluation.embed import make_forward
 
         self.data_config = data_config
+        self._range_params = range_image_params(data_config)  # None: the model takes none
         self.threshold = None if threshold is None else float(threshold)
         self.min_gap = int(min_gap)
         self._variables = variables
@@ -107,10 +108,9 @@ class LoopDetector:
     def lidar_extras(self, scan) -> dict:
         """{"range_images": float32 `[1, H, W]`} of the full scan when data.range_image asks
         (as the cache stores them for training), else {}."""
-        params = range_image_params(self.data_config)
-        if params is None:
+        if self._range_params is None:
             return {}
-        return {"range_images": project(np.asarray(scan, np.float32), **params)[None]}
+        return {"range_images": project(np.asarray(scan, np.float32), **self._range_params)[None]}
 
     def describe(self, image, scan) -> np.ndarray:
         """float32 `[D]` descriptor of one frame (not added to the database)."""

@@ -26,10 +26,12 @@ def _flatten_frames(batch: dict):
     return flat.pop("images"), flat.pop("points"), flat
 
 
-def check_model_inputs(config) -> None:
-    """ConfigError when data.range_image asks for range images the model does not read."""
+def check_model_inputs(config, model=None) -> None:
+    """ConfigError when data.range_image asks for range images the model (default: the
+    config's) does not read."""
+    model = build_model(config.model) if model is None else model
     if range_image_params(config.data) is not None and not getattr(
-        build_model(config.model), "takes_range_images", False
+        model, "takes_range_images", False
     ):
         raise ConfigError(
             f"data.range_image.height={config.data.range_image.height}: model.name="
@@ -55,11 +57,12 @@ def make_train_step(config, schedule: optax.Schedule):
     batch_wide = config.train.loss == "batch_hard"
     margin = float(config.train.margin)
     model_config = config.model
-    check_model_inputs(config)
+    plain_model = build_model(model_config)  # for the checks; the step builds its own
+    check_model_inputs(config, plain_model)
     branch_weight = float(config.train.get("branch_loss_weight", 0.0))
     if branch_weight < 0:
         raise ConfigError(f"train.branch_loss_weight={branch_weight}: expected 0 or more")
-    if branch_weight and not hasattr(build_model(model_config), "descriptor_and_branches"):
+    if branch_weight and not hasattr(plain_model, "descriptor_and_branches"):
         raise ConfigError(
             f"train.branch_loss_weight={branch_weight}: model.name={model_config.name!r} has no "
             "per-branch descriptors to train (only late_fusion has); set it to 0"
