@@ -90,10 +90,11 @@ def _embed_shared(cache, data_config, batch_size, progress, forward, variables):
     """This process's share of the frames, then an all-gather of every process's share."""
     from jax.experimental import multihost_utils
 
+    from lcpr_jax.train.distributed import process_rows
+
     count = jax.process_count()
-    per = -(-len(cache) // count)
-    start = min(jax.process_index() * per, len(cache))
-    stop = min(start + per, len(cache))
+    per = -(-len(cache) // count)  # every process's share, padded to this for the gather
+    start, stop = process_rows(len(cache))
     # A process without frames (fewer frames than processes) still joins the all-gather.
     lo = start if stop > start else 0
     mine = _embed_rows(
