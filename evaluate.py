@@ -16,7 +16,7 @@ from pathlib import Path
 from absl import app, flags, logging
 from ml_collections import config_flags
 
-from lcpr_jax.train import distributed
+from lcpr_jax import multihost
 
 _CONFIG = config_flags.DEFINE_config_file(
     "config", "configs/default.py", "Config file, optionally with :variant.", lock_config=True
@@ -33,7 +33,7 @@ _RUNS = flags.DEFINE_list("runs", [], "More trained workdirs, one table row each
 _SCAN_CONTEXT = flags.DEFINE_bool("scan_context", None, "Scan Context row (config.eval default).")
 _OUT = flags.DEFINE_string("out", "", "Results folder (default: WORKDIR/eval).")
 _TSNE = flags.DEFINE_bool("tsne", None, "t-SNE plot of the descriptors (needs scikit-learn).")
-_INIT_PROCESSES = distributed.define_flags()
+_INIT_PROCESSES = multihost.define_flags()
 
 
 def _normalise_argv(argv):
@@ -80,12 +80,12 @@ def main(argv):
         )
     except LcprError as err:
         print(f"error: {err}", file=sys.stderr)
-        distributed.exit_on_error(err)
+        multihost.exit_on_error(err)
     except Exception as err:
-        distributed.stop_if_peer_lost(err)  # a collective whose peer died: one sentence
-        distributed.exit_if_crashed(err)  # several processes: without the shutdown wait
+        multihost.stop_if_peer_lost(err)  # a collective whose peer died: one sentence
+        multihost.exit_if_crashed(err)  # several processes: without the shutdown wait
         raise
-    if not distributed.is_main():
+    if not multihost.is_main():
         return
     print(results["table"])
     out = _OUT.value or Path(_WORKDIR.value) / "eval"

@@ -11,13 +11,13 @@ import sys
 from absl import app, flags, logging
 from ml_collections import config_flags
 
-from lcpr_jax.train import distributed
+from lcpr_jax import multihost
 
 _CONFIG = config_flags.DEFINE_config_file(
     "config", "configs/default.py", "Config file, optionally with :variant.", lock_config=True
 )
 _WORKDIR = flags.DEFINE_string("workdir", "runs/demo", "Output folder; an existing run resumes.")
-_INIT_PROCESSES = distributed.define_flags()
+_INIT_PROCESSES = multihost.define_flags()
 
 
 def main(argv):
@@ -33,12 +33,12 @@ def main(argv):
         result = train_and_evaluate(_CONFIG.value, _WORKDIR.value)
     except LcprError as err:
         print(f"error: {err}", file=sys.stderr)
-        distributed.exit_on_error(err)
+        multihost.exit_on_error(err)
     except Exception as err:
-        distributed.stop_if_peer_lost(err)  # a collective whose peer died: one sentence
-        distributed.exit_if_crashed(err)  # several processes: without the shutdown wait
+        multihost.stop_if_peer_lost(err)  # a collective whose peer died: one sentence
+        multihost.exit_if_crashed(err)  # several processes: without the shutdown wait
         raise
-    if distributed.is_main():
+    if multihost.is_main():
         print(
             f"done: step {result['step']}, best validation max F1 {result['best_max_f1']:.4f}, "
             f"workdir {_WORKDIR.value}"

@@ -42,8 +42,8 @@ def range_images(config, points) -> dict:
     """{"range_images": ...} for a model whose recipe reads them (overlap_transformer): in
     training and evaluation they come precomputed from the cache, so the timed forward
     excludes the projection, as there. {} otherwise."""
-    from lcpr_jax.baselines.range_image import project_batch
     from lcpr_jax.data.range_cache import range_image_params
+    from lcpr_jax.ops.range_image import project_batch
 
     params = range_image_params(config.data)
     if params is None:

@@ -17,9 +17,9 @@ import time
 import numpy as np
 from tqdm import tqdm
 
-from lcpr_jax.baselines.range_image import project
 from lcpr_jax.data.cache import SequenceCache
 from lcpr_jax.errors import ConfigError, DataError
+from lcpr_jax.ops.range_image import project
 
 RANGE_FILE = "range_images.npy"
 RANGE_META = "range_images.json"

@@ -1,5 +1,9 @@
-"""Evaluation: loop and split protocol metrics, search, embedding, reports, loop detector."""
+"""Evaluation: the protocols' runs, reports, plots and the online loop detector.
 
-from lcpr_jax.evaluation.metrics import PRResult, loop_closure_pr, loop_revisits, split_pr
+The metrics live in `lcpr_jax.retrieval` (training validates with them too); they are
+re-exported here for callers that import them from evaluation.
+"""
+
+from lcpr_jax.retrieval.metrics import PRResult, loop_closure_pr, loop_revisits, split_pr
 
 __all__ = ["PRResult", "loop_closure_pr", "loop_revisits", "split_pr"]

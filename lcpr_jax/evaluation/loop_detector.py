@@ -8,10 +8,10 @@ from pathlib import Path
 
 import numpy as np
 
-from lcpr_jax.baselines.range_image import project
 from lcpr_jax.data.preprocess import model_inputs, resample_points, resize_image
 from lcpr_jax.data.range_cache import range_image_params
 from lcpr_jax.errors import DataError
+from lcpr_jax.ops.range_image import project
 
 # The resampling seed of every frame: the same scan always gives the same descriptor.
 RESAMPLE_SEED = 0
@@ -39,7 +39,7 @@ class LoopDetector:
     """
 
     def __init__(self, model, variables, data_config, threshold=None, min_gap: int = 50):
-        from lcpr_jax.evaluation.embed import make_forward
+        from lcpr_jax.embed import make_forward
 
         self.data_config = data_config
         self._range_params = range_image_params(data_config)  # None: the model takes none
@@ -60,12 +60,12 @@ class LoopDetector:
 
     @classmethod
     def from_checkpoint(cls, workdir, which: str = "best", threshold=None, min_gap: int = 50):
-        """Loads `workdir`'s checkpoint (contract: train.checkpoints.load_variables).
+        """Loads `workdir`'s checkpoint (contract: runs.checkpoints.load_variables).
 
         threshold None: the max-F1 threshold that `evaluate.py` wrote to
         `workdir/eval/results.json` for the full descriptor, when there is one.
         """
-        from lcpr_jax.train.checkpoints import load_variables
+        from lcpr_jax.runs.checkpoints import load_variables
 
         config, variables = load_variables(workdir, which)
         if threshold is None:

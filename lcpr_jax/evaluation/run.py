@@ -14,7 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from lcpr_jax.errors import ConfigError
-from lcpr_jax.evaluation import metrics, plots, report
+from lcpr_jax.evaluation import plots, report
+from lcpr_jax.retrieval import metrics
 
 BRANCH_LABELS = {"image": "image branch", "points": "point branch", "fusion": "fusion branch"}
 SCAN_CONTEXT = "Scan Context"
@@ -95,7 +96,7 @@ def random_variables(model, data_config, seed: int) -> dict:
 
 def _embed_all(forward, variables, caches: dict, data_config, batch_size, progress) -> dict:
     """{sequence: {"full" | branch: float32 [N, D]}}."""
-    from lcpr_jax.evaluation.embed import embed_sequence
+    from lcpr_jax.embed import embed_sequence
 
     return {
         name: embed_sequence(
@@ -121,7 +122,7 @@ def _score(descs: dict, caches: dict, sets: list[EvalSet], protocol: str, e) -> 
 
 
 def _score_scan_context(caches: dict, sets: list[EvalSet], protocol: str, e) -> dict:
-    from lcpr_jax.baselines import scan_context as sc
+    from lcpr_jax.handcrafted import scan_context as sc
 
     descs = {n: sc.describe_many(np.asarray(c.points)) for n, c in caches.items()}
     out = {}
@@ -215,17 +216,17 @@ def evaluate(
 
     # Checkpoints first: a missing one is reported before any data is generated or cached.
     if checkpoint != "none":
-        from lcpr_jax.train.checkpoints import load_variables
+        from lcpr_jax.runs.checkpoints import load_variables
 
         _, variables = load_variables(workdir, checkpoint)
         primary = base
     run_vars = []
     for run in runs or ():
-        from lcpr_jax.train.checkpoints import load_variables
+        from lcpr_jax.runs.checkpoints import load_variables
 
         run_vars.append((Path(run), *load_variables(run, "best")))
     if caches is None:
-        from lcpr_jax.train.distributed import main_first  # --multihost: process 0 first
+        from lcpr_jax.multihost import main_first  # --multihost: process 0 first
 
         opened = main_first("eval-caches", lambda: ensure_caches(config.data, needed))
         caches = dict(zip(needed, opened, strict=True))
@@ -340,7 +341,7 @@ def resolve_config(cli_config, workdir: Path, cli_given: bool, data_given: bool 
     data section (format, root, sequences, cache) replaces the saved one too, except the
     network's input keys (TRAINED_INPUT_KEYS), which stay as trained; model and checkpoint
     always come from the workdir."""
-    from lcpr_jax.train.checkpoints import CONFIG_FILE, read_config
+    from lcpr_jax.runs.checkpoints import CONFIG_FILE, read_config
 
     if not (Path(workdir) / CONFIG_FILE).is_file():
         return cli_config

@@ -16,10 +16,10 @@ import jax
 import numpy as np
 from tqdm import tqdm
 
+from lcpr_jax import multihost
 from lcpr_jax.errors import ConfigError, TrainingError
 from lcpr_jax.models import build_model
-from lcpr_jax.train import distributed
-from lcpr_jax.train.checkpoints import Checkpoints, write_config
+from lcpr_jax.runs.checkpoints import Checkpoints, write_config
 from lcpr_jax.train.devices import make_driver
 from lcpr_jax.train.metrics_log import MetricsLog
 from lcpr_jax.train.state import create_train_state, init_variables, make_optimizer, make_schedule
@@ -33,13 +33,13 @@ def _open_caches(data_config, sequences):
         return []
     # Process 0 generates/caches first, so processes sharing a disk never write one file.
     name = "caches-" + "-".join(str(s) for s in sequences)
-    return distributed.main_first(name, lambda: ensure_caches(data_config, tuple(sequences)))
+    return multihost.main_first(name, lambda: ensure_caches(data_config, tuple(sequences)))
 
 
 def validate(model, variables, caches, config, forward=None) -> dict:
     """Mean over `caches` of loop-closure max F1 and Recall@1 (DESIGN.md section 3, `loop`)."""
-    from lcpr_jax.evaluation.embed import embed_sequence, make_forward
-    from lcpr_jax.evaluation.metrics import loop_closure_pr
+    from lcpr_jax.embed import embed_sequence, make_forward
+    from lcpr_jax.retrieval.metrics import loop_closure_pr
 
     forward = forward or make_forward(model)
     f1, r1 = [], []
@@ -90,7 +90,7 @@ def train_and_evaluate(config, workdir: str | os.PathLike, *, train_caches=None,
     t = config.train
     ckpts = Checkpoints(workdir, config)
     ckpts.check_compatible()  # before data generation, so a wrong --workdir fails fast
-    main = distributed.is_main()  # only process 0 writes config, metrics and the bar
+    main = multihost.is_main()  # only process 0 writes config, metrics and the bar
     if main:
         write_config(workdir, config)
 
@@ -161,7 +161,7 @@ def train_and_evaluate(config, workdir: str | os.PathLike, *, train_caches=None,
         while step < total_steps:
             for batch in batches:
                 dstate, metrics = driver.step(dstate, driver.put_batch(batch), step_key)
-                metrics = {k: float(v) for k, v in distributed.local_copy(metrics).items()}
+                metrics = {k: float(v) for k, v in multihost.local_copy(metrics).items()}
                 if not metrics.pop("finite"):
                     raise TrainingError(
                         f"step {step + 1}: loss {metrics['loss']} or gradient norm "
@@ -197,7 +197,7 @@ def train_and_evaluate(config, workdir: str | os.PathLike, *, train_caches=None,
                     host = driver.get_state(dstate)
                     variables = {"params": host.params, "batch_stats": host.batch_stats}
                     if jax.process_count() > 1:  # each process embeds its frames locally
-                        variables = distributed.local_copy(variables)
+                        variables = multihost.local_copy(variables)
                     forward = forward or _make_forward(model)
                     last_val = validate(model, variables, val_caches, config, forward)
                     log.write(step, last_val)
@@ -241,6 +241,6 @@ def _typed(key) -> bool:
 
 
 def _make_forward(model):
-    from lcpr_jax.evaluation.embed import make_forward
+    from lcpr_jax.embed import make_forward
 
     return make_forward(model)

@@ -5,12 +5,12 @@ import json
 import numpy as np
 import pytest
 
-from lcpr_jax.baselines.range_image import project
 from lcpr_jax.data.pipeline import ensure_caches
 from lcpr_jax.data.range_cache import RANGE_FILE, RANGE_META, lidar_extras
 from lcpr_jax.data.scans import read_kitti_bin
 from lcpr_jax.data.tuples import TupleBatches
 from lcpr_jax.errors import ConfigError, DataError
+from lcpr_jax.ops.range_image import project
 from tests.data.fixtures import get_config, write_kitti_sequence
 
 

@@ -7,8 +7,8 @@ import pytest
 from configs.default import get_config
 from lcpr_jax.data.cache import write_sequence_cache
 from lcpr_jax.data.preprocess import resample_points, resize_image
+from lcpr_jax.embed import embed_sequence
 from lcpr_jax.errors import DataError
-from lcpr_jax.evaluation.embed import embed_sequence
 from lcpr_jax.evaluation.loop_detector import RESAMPLE_SEED, LoopDetector
 from tests.evaluation.toy import ToyNet
 
@@ -73,8 +73,8 @@ def test_threshold_rejects_far_matches(setup):
 
 
 def test_range_image_models_get_the_range_image_of_the_full_scan(setup):
-    from lcpr_jax.baselines.range_image import project
     from lcpr_jax.models import build_model
+    from lcpr_jax.ops.range_image import project
     from lcpr_jax.train.state import init_variables
 
     _, _, _, frames = setup

@@ -14,7 +14,7 @@ usage:
       a psum over all processes every 0.2 s, printing "step i"; with `stuck`, process 0
       stops issuing collectives after the first (as if blocked in one forever); with
       `raise`, process 1 raises after the first (handled as train.py does). Runs under
-      distributed.supervise, as train.py --multihost does.
+      multihost.supervise, as train.py --multihost does.
 """
 
 import os
@@ -26,7 +26,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
-from lcpr_jax.train import distributed  # noqa: E402
+from lcpr_jax import multihost  # noqa: E402
 
 HEARTBEAT_S = 4
 # The branches of the trained network (env LCPR_MULTIHOST_BRANCHES): the image branch alone
@@ -68,8 +68,8 @@ def _caches(cache_dir, config):
 
 
 def train(port, num, pid, workdir, cache_dir):
-    distributed.initialize(f"127.0.0.1:{port}", num, pid, init_timeout=60, heartbeat_timeout=30)
-    distributed.start_watchdog()
+    multihost.initialize(f"127.0.0.1:{port}", num, pid, init_timeout=60, heartbeat_timeout=30)
+    multihost.start_watchdog()
     import jax
 
     from lcpr_jax.train.loop import train_and_evaluate
@@ -80,16 +80,16 @@ def train(port, num, pid, workdir, cache_dir):
     try:
         result = train_and_evaluate(config, workdir, train_caches=caches[:1], val_caches=caches[1:])
     except Exception as err:
-        distributed.stop_if_peer_lost(err)
+        multihost.stop_if_peer_lost(err)
         raise
     # As evaluate.py --multihost: every process loads the checkpoint, embeds its share.
-    from lcpr_jax.evaluation.embed import embed_sequence
+    from lcpr_jax.embed import embed_sequence
     from lcpr_jax.models import build_model
-    from lcpr_jax.train.checkpoints import load_variables
+    from lcpr_jax.runs.checkpoints import load_variables
 
     _, variables = load_variables(workdir, "latest")
     desc = embed_sequence(build_model(config.model), variables, caches[1], config.data, 8, False)
-    if distributed.is_main():
+    if multihost.is_main():
         np.save(Path(workdir) / "descriptors_01.npy", desc)
     from lcpr_jax.evaluation.run import evaluate
 
@@ -139,7 +139,7 @@ def reference(workdir, cache_dir, num, mesh=False):
         parts = [next(it) for it in per_process]
         batch = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
         state, _ = driver.step(state, driver.put_batch(batch), step_key)
-    from lcpr_jax.evaluation.embed import embed_sequence
+    from lcpr_jax.embed import embed_sequence
 
     state = jax.device_get(driver.get_state(state))
     final = {"params": state.params, "batch_stats": state.batch_stats}
@@ -152,11 +152,11 @@ def reference(workdir, cache_dir, num, mesh=False):
 
 
 def collectives(port, num, pid, mode):
-    distributed.supervise()  # as train.py --multihost: the work runs in a child process
-    distributed.initialize(
+    multihost.supervise()  # as train.py --multihost: the work runs in a child process
+    multihost.initialize(
         f"127.0.0.1:{port}", num, pid, init_timeout=60, heartbeat_timeout=HEARTBEAT_S
     )
-    distributed.start_watchdog(poll_seconds=0.5)
+    multihost.start_watchdog(poll_seconds=0.5)
     import jax
     from jax.sharding import Mesh, NamedSharding
     from jax.sharding import PartitionSpec as P
@@ -171,7 +171,7 @@ def collectives(port, num, pid, mode):
     try:
         for i in range(100000):
             x = jax.make_array_from_process_local_data(sharding, np.full((1,), pid + 1.0))
-            value = float(distributed.local_copy(total(x))[0])
+            value = float(multihost.local_copy(total(x))[0])
             assert value == num * (num + 1) / 2, value
             print(f"step {i}", flush=True)
             if mode == "stuck" and pid == 0:
@@ -180,8 +180,8 @@ def collectives(port, num, pid, mode):
                 raise RuntimeError("process 1 raises (a bug in one process)")
             time.sleep(0.2)
     except Exception as err:
-        distributed.stop_if_peer_lost(err)
-        distributed.exit_if_crashed(err)
+        multihost.stop_if_peer_lost(err)
+        multihost.exit_if_crashed(err)
         raise
 
 

@@ -14,7 +14,7 @@ import jax
 import numpy as np
 import pytest
 
-from lcpr_jax.train.checkpoints import load_variables
+from lcpr_jax.runs.checkpoints import load_variables
 from lcpr_jax.train.metrics_log import read_metrics
 from tests.train.tiny_data import REPO, write_tiny_cache
 
@@ -220,7 +220,7 @@ def test_killed_process_stops_the_other_with_a_clear_message(tmp_path, killed, s
     """(1, False): a collective fails at once (gloo); (1, True): the survivor is blocked (as
     in an NCCL collective) and the heartbeat watchdog stops it; (0, False): the coordinator
     dies, JAX's runtime ends the other with its fatal report, and that process's
-    supervisor (distributed.supervise) turns it into one sentence."""
+    supervisor (multihost.supervise) turns it into one sentence."""
     procs, port = _Procs(tmp_path), _free_port()
     survivor = f"p{1 - killed}"
     try:
@@ -281,20 +281,20 @@ def test_a_process_that_raises_stops_the_others_at_once(tmp_path):
 )
 def test_incomplete_or_wrong_process_flags_are_named(args, message):
     from lcpr_jax.errors import ConfigError
-    from lcpr_jax.train import distributed
+    from lcpr_jax.multihost import init
 
     with pytest.raises(ConfigError, match=re.escape(message)):  # before any joining
-        distributed.initialize(*args)
+        init.initialize(*args)
 
 
 def _relayed(chunks, monkeypatch, pause=0.0):
-    """What `distributed._relay` passes on (and reports) of `chunks` written to a pipe."""
+    """What `multihost.supervisor._relay` passes on (and reports) of `chunks` written to a pipe."""
     import io
     import threading
 
-    from lcpr_jax.train import distributed
+    from lcpr_jax.multihost import supervisor
 
-    monkeypatch.setattr(distributed, "_HOLD_S", 0.2)
+    monkeypatch.setattr(supervisor, "_HOLD_S", 0.2)
     read, write = os.pipe()
 
     def feed():
@@ -307,7 +307,7 @@ def _relayed(chunks, monkeypatch, pause=0.0):
     thread.start()
     out = io.BytesIO()
     try:
-        report = distributed._relay(read, out)
+        report = supervisor._relay(read, out)
     finally:
         thread.join()
         os.close(read)

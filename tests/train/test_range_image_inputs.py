@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 from configs import default
-from lcpr_jax.baselines.range_image import project_batch
 from lcpr_jax.data.cache import write_sequence_cache
+from lcpr_jax.embed import embed_sequence
 from lcpr_jax.errors import ConfigError
-from lcpr_jax.evaluation.embed import embed_sequence
 from lcpr_jax.models import build_model
+from lcpr_jax.ops.range_image import project_batch
 from lcpr_jax.train import state, steps
 
 

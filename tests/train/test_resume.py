@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lcpr_jax.train.checkpoints import load_variables
+from lcpr_jax.runs.checkpoints import load_variables
 from lcpr_jax.train.metrics_log import read_metrics
 from tests.train.tiny_data import resume_config, write_tiny_cache
 

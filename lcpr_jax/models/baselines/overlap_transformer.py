@@ -7,9 +7,9 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
-from lcpr_jax.baselines.range_image import project_jnp
 from lcpr_jax.models.baselines.netvlad import NetVLAD
 from lcpr_jax.models.baselines.pooling import l2_normalize
+from lcpr_jax.ops.range_image import project_jnp
 
 
 class EncoderLayer(nn.Module):

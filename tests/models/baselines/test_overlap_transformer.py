@@ -5,8 +5,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from lcpr_jax.baselines.range_image import project_batch
 from lcpr_jax.models.baselines import OverlapTransformer
+from lcpr_jax.ops.range_image import project_batch
 from tests.models.baselines import helpers
 
 H, W = 16, 90

@@ -5,8 +5,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lcpr_jax.baselines import scan_context as sc
-from lcpr_jax.evaluation import metrics
+from lcpr_jax.handcrafted import scan_context as sc
+from lcpr_jax.retrieval import metrics
 
 SHARED = Path(__file__).resolve().parents[2] / ".." / "shared" / "data"
 

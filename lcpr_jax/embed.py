@@ -71,7 +71,7 @@ def embed_sequence(
       distribute: in a multi-process run (`jax.process_count() > 1`), each process embeds
         a contiguous share of the frames and all receive every descriptor (an all-gather);
         every process must call this with the same arguments. `variables` must then be
-        local arrays (e.g. `lcpr_jax.train.distributed.local_copy`).
+        local arrays (e.g. `lcpr_jax.multihost.local_copy`).
     Returns:
       float32 `[N, D]`, or {name: float32 `[N, D_name]`} when the forward returns a dict.
     """
@@ -90,7 +90,7 @@ def _embed_shared(cache, data_config, batch_size, progress, forward, variables):
     """This process's share of the frames, then an all-gather of every process's share."""
     from jax.experimental import multihost_utils
 
-    from lcpr_jax.train.distributed import process_rows
+    from lcpr_jax.multihost import process_rows
 
     count = jax.process_count()
     per = -(-len(cache) // count)  # every process's share, padded to this for the gather

@@ -4,7 +4,7 @@ import jax
 import numpy as np
 import pytest
 
-from lcpr_jax.baselines.range_image import project, project_batch, project_jnp
+from lcpr_jax.ops.range_image import project, project_batch, project_jnp
 
 H, W = 64, 900
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from lcpr_jax.evaluation.search import Neighbours, loop_top_k, top_k
+from lcpr_jax.retrieval.search import Neighbours, loop_top_k, top_k
 
 RECALL_KS = (1, 5, 10)
 

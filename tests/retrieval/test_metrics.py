@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lcpr_jax.evaluation import metrics, search
+from lcpr_jax.retrieval import metrics, search
 
 SHARED = Path(__file__).resolve().parents[2] / ".." / "shared" / "data"
 

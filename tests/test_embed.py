@@ -7,8 +7,8 @@ import pytest
 from configs.default import get_config
 from lcpr_jax.data.cache import write_sequence_cache
 from lcpr_jax.data.preprocess import model_inputs
+from lcpr_jax.embed import embed_sequence, make_forward
 from lcpr_jax.errors import DataError
-from lcpr_jax.evaluation.embed import embed_sequence, make_forward
 from tests.evaluation.toy import ToyNet
 
 

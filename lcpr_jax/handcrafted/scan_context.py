@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from lcpr_jax.evaluation.search import Neighbours, loop_top_k
+from lcpr_jax.retrieval.search import Neighbours, loop_top_k
 
 NUM_RINGS = 20
 NUM_SECTORS = 60

@@ -1,1 +1,0 @@
-"""Training-free baselines evaluated through the same protocols as the network."""

@@ -1,0 +1,2 @@
+"""Handcrafted (training-free) place descriptors, evaluated through the same protocols as the
+network: Scan Context. The learned baselines are in `lcpr_jax.models.baselines`."""
