@@ -50,7 +50,7 @@ def bench(variant: str, db_size: int, frames: int, workdir: str | None) -> dict:
     from lcpr_jax.models import build_model, descriptor_dim
 
     if workdir:
-        from lcpr_jax.runs.checkpoints import read_config
+        from lcpr_jax.runs.config_store import read_config
 
         det = LoopDetector.from_checkpoint(workdir, threshold=None, min_gap=50)
         model_config, config_name = read_config(workdir).model, f"checkpoint {workdir}"

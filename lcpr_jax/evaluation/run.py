@@ -341,7 +341,7 @@ def resolve_config(cli_config, workdir: Path, cli_given: bool, data_given: bool 
     data section (format, root, sequences, cache) replaces the saved one too, except the
     network's input keys (TRAINED_INPUT_KEYS), which stay as trained; model and checkpoint
     always come from the workdir."""
-    from lcpr_jax.runs.checkpoints import CONFIG_FILE, read_config
+    from lcpr_jax.runs.config_store import CONFIG_FILE, read_config
 
     if not (Path(workdir) / CONFIG_FILE).is_file():
         return cli_config

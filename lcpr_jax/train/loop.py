@@ -19,7 +19,8 @@ from tqdm import tqdm
 from lcpr_jax import multihost
 from lcpr_jax.errors import ConfigError, TrainingError
 from lcpr_jax.models import build_model
-from lcpr_jax.runs.checkpoints import Checkpoints, write_config
+from lcpr_jax.runs.checkpoints import Checkpoints
+from lcpr_jax.runs.config_store import write_config
 from lcpr_jax.train.devices import make_driver
 from lcpr_jax.train.metrics_log import MetricsLog
 from lcpr_jax.train.state import create_train_state, init_variables, make_optimizer, make_schedule

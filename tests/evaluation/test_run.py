@@ -14,7 +14,7 @@ from configs.default import get_config
 from lcpr_jax.data.cache import write_sequence_cache
 from lcpr_jax.evaluation.loop_detector import saved_threshold
 from lcpr_jax.evaluation.run import evaluate
-from lcpr_jax.runs.checkpoints import write_config
+from lcpr_jax.runs.config_store import write_config
 from tests.evaluation.toy import ToyNet
 
 REPO = Path(__file__).resolve().parents[2]

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from lcpr_jax.errors import CheckpointError
-from lcpr_jax.runs.checkpoints import Checkpoints, load_variables, write_config
+from lcpr_jax.runs.checkpoints import Checkpoints, load_variables
+from lcpr_jax.runs.config_store import write_config
 from lcpr_jax.train.state import create_train_state, make_optimizer
 from tests.train.tiny_data import tiny_config
 
