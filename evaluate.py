@@ -58,7 +58,8 @@ def main(argv):
         raise app.UsageError(f"unexpected arguments: {argv[1:]}")
     logging.set_verbosity(logging.ERROR)  # keep JAX and Orbax notes out of the report
     from lcpr_jax.errors import LcprError
-    from lcpr_jax.evaluation.run import evaluate, resolve_config
+    from lcpr_jax.evaluation.plan import resolve_config
+    from lcpr_jax.evaluation.run import evaluate
 
     try:
         _INIT_PROCESSES()

@@ -9,8 +9,9 @@ import numpy as np
 
 from lcpr_jax.data.cache import SequenceCache
 from lcpr_jax.data.preprocess import model_inputs
-from lcpr_jax.data.range_cache import lidar_extras
+from lcpr_jax.data.range_cache import lidar_extras, supplied_extras
 from lcpr_jax.errors import DataError
+from lcpr_jax.models.inputs import check_inputs
 
 
 def make_forward(apply_fn_or_model, method: str | None = None) -> Callable:
@@ -20,7 +21,7 @@ def make_forward(apply_fn_or_model, method: str | None = None) -> Callable:
     Accepts a Flax module (its `apply` with `train=False`, optionally `method`) or a
     function already of that form.
     """
-    if hasattr(apply_fn_or_model, "apply") and hasattr(apply_fn_or_model, "init"):
+    if _is_module(apply_fn_or_model):
         module = apply_fn_or_model
         kwargs = {"method": method} if method else {}
 
@@ -32,6 +33,10 @@ def make_forward(apply_fn_or_model, method: str | None = None) -> Callable:
             raise ValueError("embed: `method` needs a Flax module, not an apply function")
         forward = apply_fn_or_model
     return jax.jit(forward)
+
+
+def _is_module(obj) -> bool:
+    return hasattr(obj, "apply") and hasattr(obj, "init")
 
 
 def _check_cache(cache: SequenceCache, data_config) -> None:
@@ -76,6 +81,8 @@ def embed_sequence(
       float32 `[N, D]`, or {name: float32 `[N, D_name]`} when the forward returns a dict.
     """
     _check_cache(cache, data_config)
+    if _is_module(apply_fn_or_model):  # the model says whether it reads the data's extras
+        check_inputs(apply_fn_or_model, supplied_extras(data_config))
     if forward is None:
         forward = make_forward(apply_fn_or_model, method)
     n = len(cache)

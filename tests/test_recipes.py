@@ -176,7 +176,7 @@ def test_generic_recipe_evaluates_the_kitti_run_on_other_data(
 
 def test_explicit_config_supplies_data_but_keeps_trained_inputs(kitti_run):
     from configs import usvinland
-    from lcpr_jax.evaluation.run import resolve_config
+    from lcpr_jax.evaluation.plan import resolve_config
 
     cli = usvinland.get_config("")  # the paper size: its inputs must not win
     cli.data.root = "/somewhere/usv"

@@ -44,6 +44,16 @@ def range_image_params(data_config) -> dict | None:
     }
 
 
+def supplied_extras(data_config) -> dict[str, str]:
+    """The inputs beyond images and points that batches and embeddings carry under
+    `data_config`, each with the setting that asks for it: {"range_images":
+    "data.range_image.height=64"} when range images are on, else {}. Whether a model
+    reads them is the model's to say (`lcpr_jax.models.inputs.check_inputs`)."""
+    if range_image_params(data_config) is None:
+        return {}
+    return {"range_images": f"data.range_image.height={data_config.range_image.height}"}
+
+
 def _read_meta(cache: SequenceCache) -> dict:
     try:
         return json.loads((cache.path / RANGE_META).read_text())

@@ -9,8 +9,9 @@ from pathlib import Path
 import numpy as np
 
 from lcpr_jax.data.preprocess import model_inputs, resample_points, resize_image
-from lcpr_jax.data.range_cache import range_image_params
+from lcpr_jax.data.range_cache import range_image_params, supplied_extras
 from lcpr_jax.errors import DataError
+from lcpr_jax.models.inputs import RANGE_IMAGES, check_inputs, takes
 from lcpr_jax.ops.range_image import project
 
 # The resampling seed of every frame: the same scan always gives the same descriptor.
@@ -42,7 +43,10 @@ class LoopDetector:
         from lcpr_jax.embed import make_forward
 
         self.data_config = data_config
-        self._range_params = range_image_params(data_config)  # None: the model takes none
+        check_inputs(model, supplied_extras(data_config))  # a model that reads none refuses
+        # None: no range images (the model may still project the resampled points itself).
+        takes_them = bool(supplied_extras(data_config)) and takes(model, RANGE_IMAGES)
+        self._range_params = range_image_params(data_config) if takes_them else None
         self.threshold = None if threshold is None else float(threshold)
         self.min_gap = int(min_gap)
         self._variables = variables

@@ -8,62 +8,16 @@ from __future__ import annotations
 
 import os
 import sys
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from lcpr_jax.errors import ConfigError
 from lcpr_jax.evaluation import plots, report
+from lcpr_jax.evaluation.plan import EvalSet, eval_sets, needed_sequences, same_inputs
 from lcpr_jax.retrieval import metrics
 
 BRANCH_LABELS = {"image": "image branch", "points": "point branch", "fusion": "fusion branch"}
 SCAN_CONTEXT = "Scan Context"
-
-
-@dataclass(frozen=True)
-class EvalSet:
-    """One column of the tables: a loop sequence, or query sequence(s) against a database."""
-
-    name: str
-    queries: tuple[str, ...]
-    database: tuple[str, ...] = ()
-
-
-def eval_sets(config, protocol: str, sequences=None) -> list[EvalSet]:
-    """The table columns. `sequences` overrides the config: loop: each sequence on its own;
-    split: the first is the database, each further one a query sequence."""
-    e = config.eval
-    if protocol == "loop":
-        seqs = tuple(sequences) if sequences else tuple(e.sequences)
-        if not seqs:
-            raise ConfigError("eval.sequences is empty: expected at least one sequence to evaluate")
-        return [EvalSet(str(s), (str(s),)) for s in seqs]
-    if protocol == "split":
-        if sequences:
-            if len(sequences) < 2:
-                raise ConfigError(
-                    f"--sequences {' '.join(sequences)}: the split protocol needs a database "
-                    "sequence then at least one query sequence"
-                )
-            db, queries = (str(sequences[0]),), [str(s) for s in sequences[1:]]
-        else:
-            db, queries = tuple(str(s) for s in e.database_sequences), list(e.query_sequences)
-        if not db or not queries:
-            raise ConfigError(
-                "eval.database_sequences / eval.query_sequences: the split protocol needs both"
-            )
-        return [EvalSet(f"{q}", (str(q),), db) for q in queries]
-    raise ConfigError(f"eval.protocol={protocol!r}: expected 'loop' or 'split'")
-
-
-def _needed(sets: list[EvalSet]) -> list[str]:
-    out = []
-    for s in sets:
-        for name in (*s.database, *s.queries):
-            if name not in out:
-                out.append(name)
-    return out
 
 
 def _network_forward(model, with_branches: bool):
@@ -194,7 +148,9 @@ def evaluate(
       CheckpointError, DataError, ConfigError with a one-sentence message.
     """
     from lcpr_jax.data.pipeline import ensure_caches
+    from lcpr_jax.data.range_cache import supplied_extras
     from lcpr_jax.models import build_model
+    from lcpr_jax.models.inputs import check_inputs
 
     e = config.eval
     protocol = protocol or e.protocol
@@ -202,10 +158,11 @@ def evaluate(
     scan_context = e.scan_context if scan_context is None else scan_context
     tsne = e.get("tsne", False) if tsne is None else tsne
     out_dir = Path(out_dir) if out_dir else Path(workdir) / "eval"
-    needed = _needed(sets)
+    needed = needed_sequences(sets)
 
     injected = model
     model = injected if injected is not None else build_model(config.model)
+    check_inputs(model, supplied_extras(config.data), config.model.get("name", "lcpr"))
     model_branches = tuple(config.model.get("branches", ()))
     # Baselines with several branches (late fusion) get branch rows too.
     with_branches = branches and len(model_branches) > 1 and hasattr(model, "branch_descriptors")
@@ -252,11 +209,12 @@ def evaluate(
     for run_dir, run_config, run_variables in run_vars:
         label = _run_label(run_config, run_dir, scores)
         _say(f"embedding with run {label} ({run_dir})", progress)
-        if _same_inputs(run_config.data, config.data):
+        if same_inputs(run_config.data, config.data):
             run_caches = caches
         else:
             run_caches = dict(zip(needed, ensure_caches(run_config.data, needed), strict=True))
         run_model = injected if injected is not None else build_model(run_config.model)
+        check_inputs(run_model, supplied_extras(run_config.data), run_config.model.get("name"))
         run_fwd = _network_forward(run_model, False)
         run_descs = _embed_all(
             run_fwd, run_variables, run_caches, run_config.data, e.batch_size, progress
@@ -307,17 +265,6 @@ def evaluate(
     return results
 
 
-def _same_inputs(a, b) -> bool:
-    keys = ("format", "root", "image_size", "num_points", "max_range", "ground_normalise")
-    from lcpr_jax.data.range_cache import range_image_params
-
-    return (
-        all(a.get(k) == b.get(k) for k in keys)
-        and a.point_scale == b.point_scale
-        and range_image_params(a) == range_image_params(b)  # range images attached or not
-    )
-
-
 def _is_main_process() -> bool:
     import jax
 
@@ -327,33 +274,3 @@ def _is_main_process() -> bool:
 def _say(message: str, progress: bool) -> None:
     if progress and _is_main_process():
         print(message, file=sys.stderr, flush=True)
-
-
-# Data keys that shape the network's inputs: always those the run was trained with.
-TRAINED_INPUT_KEYS = ("image_size", "num_points", "point_scale", "max_range", "ground_normalise")
-
-
-def resolve_config(cli_config, workdir: Path, cli_given: bool, data_given: bool = False):
-    """The run's saved config (workdir/config.json), with the eval section of the command
-    line's config when one was given; the command line's config alone when none is saved.
-
-    `data_given` (a config file named on the command line, e.g. configs/usvinland.py): its
-    data section (format, root, sequences, cache) replaces the saved one too, except the
-    network's input keys (TRAINED_INPUT_KEYS), which stay as trained; model and checkpoint
-    always come from the workdir."""
-    from lcpr_jax.runs.config_store import CONFIG_FILE, read_config
-
-    if not (Path(workdir) / CONFIG_FILE).is_file():
-        return cli_config
-    import ml_collections
-
-    saved = read_config(workdir)
-    if cli_given:
-        saved.eval = ml_collections.ConfigDict(cli_config.eval.to_dict())
-    if data_given:
-        data = cli_config.data.to_dict()
-        for key in TRAINED_INPUT_KEYS:
-            if key in saved.data:
-                data[key] = saved.data[key]
-        saved.data = ml_collections.ConfigDict(data)
-    return saved

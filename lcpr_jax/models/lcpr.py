@@ -46,6 +46,9 @@ class LCPRNet(nn.Module):
     vlad_output_dim: int = 256
     axis_name: str | None = None
 
+    # models/inputs.py: the arrays the forward reads (a subset of `branches` may ignore one).
+    inputs = ("images", "points")
+
     def setup(self):
         use_image = any(b in self.branches for b in ("image", "fusion"))
         use_points = any(b in self.branches for b in ("points", "fusion"))

@@ -12,10 +12,11 @@ import jax.numpy as jnp
 import optax
 from jax import lax
 
-from lcpr_jax.data.range_cache import range_image_params
+from lcpr_jax.data.range_cache import supplied_extras
 from lcpr_jax.errors import ConfigError
 from lcpr_jax.losses import get_loss
 from lcpr_jax.models import build_model
+from lcpr_jax.models.inputs import check_inputs
 
 
 def _flatten_frames(batch: dict):
@@ -27,17 +28,10 @@ def _flatten_frames(batch: dict):
 
 
 def check_model_inputs(config, model=None) -> None:
-    """ConfigError when data.range_image asks for range images the model (default: the
-    config's) does not read."""
+    """ConfigError when the data supplies inputs (range images when data.range_image asks)
+    that the model (default: the config's) does not declare it takes."""
     model = build_model(config.model) if model is None else model
-    if range_image_params(config.data) is not None and not getattr(
-        model, "takes_range_images", False
-    ):
-        raise ConfigError(
-            f"data.range_image.height={config.data.range_image.height}: model.name="
-            f"{config.model.name!r} takes no range images (only overlap_transformer does); "
-            "set it to 0"
-        )
+    check_inputs(model, supplied_extras(config.data), config.model.get("name", "lcpr"))
 
 
 def make_train_step(config, schedule: optax.Schedule):

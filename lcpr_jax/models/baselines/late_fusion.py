@@ -47,6 +47,8 @@ class LateFusion(nn.Module):
         self.point_bn = nn.BatchNorm(axis_name=self.axis_name)
         self.point_gem = GeM()
 
+    inputs = ("images", "points")  # models/inputs.py: the arrays the forward reads
+
     def __call__(self, images: jax.Array, points: jax.Array, train: bool = False) -> jax.Array:
         """float32 images `[B, H, W, 3]`, points `[B, N, 3]` -> `[B, image_dim + point_dim]`."""
         return self.descriptor_and_branches(images, points, train)[0]

@@ -117,6 +117,8 @@ class NetVLADImage(nn.Module):
             axis_name=self.axis_name,
         )
 
+    inputs = ("images",)  # models/inputs.py: the arrays the forward reads
+
     def __call__(self, images: jax.Array, points: jax.Array, train: bool = False) -> jax.Array:
         return self.branch_descriptors(images, points, train)["image"]
 

@@ -76,8 +76,9 @@ class OverlapTransformer(nn.Module):
             self.max_range,
         )
 
-    # The data pipeline passes `range_images` (of the full scans) when data.range_image asks.
-    takes_range_images = True
+    # models/inputs.py: the data pipeline passes `range_images` (of the full scans) when
+    # data.range_image asks; without them the model projects the given points.
+    inputs = ("points", "range_images")
 
     def __call__(
         self, images: jax.Array, points: jax.Array, train: bool = False, range_images=None

@@ -88,6 +88,8 @@ class PointNetVLAD(nn.Module):
             self.num_clusters, self.output_dim, gating=True, axis_name=self.axis_name
         )
 
+    inputs = ("points",)  # models/inputs.py: the arrays the forward reads
+
     def __call__(self, images: jax.Array, points: jax.Array, train: bool = False) -> jax.Array:
         return self.branch_descriptors(images, points, train)["points"]
 

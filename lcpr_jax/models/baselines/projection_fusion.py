@@ -115,6 +115,8 @@ class ProjectionFusion(nn.Module):
     output_dim: int = 256
     axis_name: str | None = None
 
+    inputs = ("images", "points")  # models/inputs.py: the arrays the forward reads
+
     def __call__(self, images: jax.Array, points: jax.Array, train: bool = False) -> jax.Array:
         return self.branch_descriptors(images, points, train)["fusion"]
 

@@ -1,0 +1,97 @@
+"""What an evaluation covers: the config resolved from the workdir and the command line, and
+the sets of sequences that make the tables' columns."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from lcpr_jax.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class EvalSet:
+    """One column of the tables: a loop sequence, or query sequence(s) against a database."""
+
+    name: str
+    queries: tuple[str, ...]
+    database: tuple[str, ...] = ()
+
+
+def eval_sets(config, protocol: str, sequences=None) -> list[EvalSet]:
+    """The table columns. `sequences` overrides the config: loop: each sequence on its own;
+    split: the first is the database, each further one a query sequence."""
+    e = config.eval
+    if protocol == "loop":
+        seqs = tuple(sequences) if sequences else tuple(e.sequences)
+        if not seqs:
+            raise ConfigError("eval.sequences is empty: expected at least one sequence to evaluate")
+        return [EvalSet(str(s), (str(s),)) for s in seqs]
+    if protocol == "split":
+        if sequences:
+            if len(sequences) < 2:
+                raise ConfigError(
+                    f"--sequences {' '.join(sequences)}: the split protocol needs a database "
+                    "sequence then at least one query sequence"
+                )
+            db, queries = (str(sequences[0]),), [str(s) for s in sequences[1:]]
+        else:
+            db, queries = tuple(str(s) for s in e.database_sequences), list(e.query_sequences)
+        if not db or not queries:
+            raise ConfigError(
+                "eval.database_sequences / eval.query_sequences: the split protocol needs both"
+            )
+        return [EvalSet(f"{q}", (str(q),), db) for q in queries]
+    raise ConfigError(f"eval.protocol={protocol!r}: expected 'loop' or 'split'")
+
+
+def needed_sequences(sets: list[EvalSet]) -> list[str]:
+    """Every sequence the sets read, database and queries, in first-use order."""
+    out = []
+    for s in sets:
+        for name in (*s.database, *s.queries):
+            if name not in out:
+                out.append(name)
+    return out
+
+
+def same_inputs(a, b) -> bool:
+    """Whether data configs `a` and `b` give a network the same inputs (one cache serves both)."""
+    keys = ("format", "root", "image_size", "num_points", "max_range", "ground_normalise")
+    from lcpr_jax.data.range_cache import range_image_params
+
+    return (
+        all(a.get(k) == b.get(k) for k in keys)
+        and a.point_scale == b.point_scale
+        and range_image_params(a) == range_image_params(b)  # range images attached or not
+    )
+
+
+# Data keys that shape the network's inputs: always those the run was trained with.
+TRAINED_INPUT_KEYS = ("image_size", "num_points", "point_scale", "max_range", "ground_normalise")
+
+
+def resolve_config(cli_config, workdir: Path, cli_given: bool, data_given: bool = False):
+    """The run's saved config (workdir/config.json), with the eval section of the command
+    line's config when one was given; the command line's config alone when none is saved.
+
+    `data_given` (a config file named on the command line, e.g. configs/usvinland.py): its
+    data section (format, root, sequences, cache) replaces the saved one too, except the
+    network's input keys (TRAINED_INPUT_KEYS), which stay as trained; model and checkpoint
+    always come from the workdir."""
+    from lcpr_jax.runs.config_store import CONFIG_FILE, read_config
+
+    if not (Path(workdir) / CONFIG_FILE).is_file():
+        return cli_config
+    import ml_collections
+
+    saved = read_config(workdir)
+    if cli_given:
+        saved.eval = ml_collections.ConfigDict(cli_config.eval.to_dict())
+    if data_given:
+        data = cli_config.data.to_dict()
+        for key in TRAINED_INPUT_KEYS:
+            if key in saved.data:
+                data[key] = saved.data[key]
+        saved.data = ml_collections.ConfigDict(data)
+    return saved
