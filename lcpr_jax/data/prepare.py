@@ -1,5 +1,9 @@
 """Preprocessing into the cache, frame by frame, resumable; also the `prepare` command line.
 
+Over 300 lines on purpose: the command line (`main`, about 60 lines) stays beside the
+function it drives so the documented `python -m lcpr_jax.data.prepare` keeps working, and
+the resumable loop's helpers (progress file, layout hash, ordered workers) serve it alone.
+
   python -m lcpr_jax.data.prepare --format kitti --root DIR --sequences 00 02 --out CACHE \
       [--image-size 96 320] [--num-points 8192] [--max-range 0] [--ground-normalise]
       [--range-image 64 900]

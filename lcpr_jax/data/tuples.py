@@ -14,8 +14,6 @@ Positions of different sequences are only compared when `data.shared_world_frame
 
 from __future__ import annotations
 
-import queue
-import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,6 +21,7 @@ from scipy.spatial import cKDTree
 
 from lcpr_jax.data.augment import augment_points, jitter_colour
 from lcpr_jax.data.cache import SequenceCache
+from lcpr_jax.data.prefetch import Prefetcher
 from lcpr_jax.data.preprocess import model_inputs
 from lcpr_jax.data.range_cache import lidar_extras, range_image_params
 from lcpr_jax.errors import DataError
@@ -128,60 +127,6 @@ def mine_tuples(
         all_pos,
         float(d_neg),
     )
-
-
-class _End:
-    pass
-
-
-class _Failure:
-    def __init__(self, error: BaseException):
-        self.error = error
-
-
-class _Prefetcher:
-    """Runs `make(i)` for `indices` in a daemon thread, at most `depth` results ahead."""
-
-    def __init__(self, make, indices, depth: int):
-        self._queue: queue.Queue = queue.Queue(maxsize=max(1, depth))
-        self._stop = threading.Event()
-        self._thread = threading.Thread(
-            target=self._run, args=(make, list(indices)), daemon=True, name="tuple-prefetch"
-        )
-        self._thread.start()
-
-    def _put(self, item) -> bool:
-        # A timeout so the thread notices close() even when nobody consumes.
-        while not self._stop.is_set():
-            try:
-                self._queue.put(item, timeout=0.05)
-                return True
-            except queue.Full:
-                continue
-        return False
-
-    def _run(self, make, indices) -> None:
-        try:
-            for i in indices:
-                if self._stop.is_set() or not self._put((i, make(i))):
-                    return
-        except BaseException as err:  # handed to the consumer, which re-raises it
-            self._put(_Failure(err))
-            return
-        self._put(_End())
-
-    def __iter__(self):
-        while True:
-            item = self._queue.get()
-            if isinstance(item, _End):
-                return
-            if isinstance(item, _Failure):
-                raise item.error
-            yield item
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=10)
 
 
 class TupleBatches:
@@ -338,7 +283,7 @@ class TupleBatches:
                 self._batch = b + 1
                 yield batch
         else:
-            fetcher = _Prefetcher(
+            fetcher = Prefetcher(
                 lambda b: self.make_batch(epoch, b), range(start, len(self)), self.prefetch
             )
             try:
