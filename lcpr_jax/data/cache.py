@@ -52,14 +52,19 @@ class SequenceCache:
 
     @classmethod
     def open(cls, path: str | os.PathLike) -> SequenceCache:
+        """Opens and checks a cache folder: DataError naming the file when `meta.json` is
+        missing or unfinished, or an array is unreadable, of another dtype or shape than
+        the layout (and `meta.json`) says, or positions / timestamps are not finite."""
         path = Path(path)
         meta_file = path / META
         if not meta_file.is_file():
             raise DataError(f"cache {path}: no {META}; run `python -m lcpr_jax.data.prepare` first")
         try:
             meta = json.loads(meta_file.read_text())
-        except (OSError, json.JSONDecodeError) as err:
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
             raise DataError(f"cache {meta_file}: unreadable ({err})") from err
+        if not isinstance(meta, dict):
+            raise DataError(f"cache {meta_file}: not a JSON object, expected the cache's settings")
         if not meta.get("complete"):
             raise DataError(f"cache {path}: incomplete (interrupted prepare); run prepare again")
         arrays = {}
@@ -67,13 +72,42 @@ class SequenceCache:
             file = path / f"{name}.npy"
             try:
                 arrays[name] = np.load(file, mmap_mode="r")
-            except (OSError, ValueError) as err:
+            except (OSError, ValueError, EOFError) as err:
                 raise DataError(f"cache {file}: unreadable ({err})") from err
-        n = arrays["positions"].shape[0]
-        for name, arr in arrays.items():
-            if arr.shape[0] != n:
-                raise DataError(f"cache {path / name}.npy: {arr.shape[0]} rows, expected {n}")
-        return cls(path=path, name=meta.get("sequence", path.name), meta=meta, **arrays)
+            if not isinstance(arrays[name], np.ndarray):
+                raise DataError(f"cache {file}: not one .npy array")
+        _check_layout(path, arrays, meta)
+        return cls(path=path, name=str(meta.get("sequence", path.name)), meta=meta, **arrays)
+
+
+def _check_layout(path: Path, arrays: dict, meta: dict) -> None:
+    n = meta.get("num_frames", arrays["positions"].shape[0] if arrays["positions"].ndim else 0)
+    size = meta.get("image_size")
+    if not (isinstance(size, list) and len(size) == 2):
+        size = [None, None]  # caches written by write_sequence_cache may not say
+    want = {
+        "images": (np.uint8, (n, *size, 3)),
+        "points": (np.float32, (n, meta.get("num_points"), 3)),
+        "positions": (np.float64, (n, 3)),
+        "timestamps": (np.float64, (n,)),
+    }
+    for name, (dtype, shape) in want.items():
+        arr = arrays[name]
+        fits = arr.ndim == len(shape) and all(
+            w is None or a == w for a, w in zip(arr.shape, shape, strict=True)
+        )
+        if arr.dtype != dtype or not fits:
+            shown = tuple("?" if w is None else w for w in shape)
+            raise DataError(
+                f"cache {path / name}.npy: {arr.dtype} {arr.shape}, expected "
+                f"{np.dtype(dtype)} {shown} (a damaged cache; delete it and run prepare again)"
+            )
+    for name in ("positions", "timestamps"):
+        if not np.isfinite(arrays[name]).all():
+            raise DataError(
+                f"cache {path / name}.npy: holds NaN or inf (a damaged cache; delete it and "
+                "run prepare again)"
+            )
 
 
 def write_sequence_cache(

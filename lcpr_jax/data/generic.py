@@ -21,13 +21,14 @@ Every scan in `scans/` must have a row and every row's files must exist.
 from __future__ import annotations
 
 import csv
+import io
 import os
 from pathlib import Path
 
 import numpy as np
 
 from lcpr_jax.data.frames import Frame, Sequence
-from lcpr_jax.data.poses import check_timestamps
+from lcpr_jax.data.poses import MAX_SECONDS, check_finite, check_timestamps, read_text
 from lcpr_jax.data.scans import SCAN_SUFFIXES, read_scan
 from lcpr_jax.errors import DataError
 
@@ -46,11 +47,11 @@ def read_generic_sequence(
     poses_file = seq_dir / "poses.csv"
     if not poses_file.is_file():
         raise DataError(f"generic sequence {sequence}: no {poses_file}, expected the poses CSV")
+    text = read_text(poses_file, "poses")
     try:
-        with poses_file.open(newline="") as fh:
-            rows = list(csv.reader(fh))
-    except (OSError, csv.Error) as err:
-        raise DataError(f"poses {poses_file}: cannot be read ({err})") from err
+        rows = list(csv.reader(io.StringIO(text, newline="")))
+    except csv.Error as err:
+        raise DataError(f"poses {poses_file}: not a readable CSV file ({err})") from err
     if not rows:
         raise DataError(f"poses {poses_file}: empty, expected a header {','.join(REQUIRED)}")
     header = [h.strip().lower() for h in rows[0]]
@@ -78,6 +79,11 @@ def read_generic_sequence(
                 quats.append([float(row[col[q]]) for q in QUATERNION])
         except ValueError as err:
             raise DataError(f"poses {poses_file}: line {number} has a non-number ({err})") from err
+        source = f"poses {poses_file}"
+        check_finite(times[-1], source, "timestamp", number, MAX_SECONDS)
+        check_finite(positions[-1], source, "position", number)
+        if has_quat:
+            check_finite(quats[-1], source, "quaternion", number)
         scans.append(seq_dir / row[col["scan"]].strip())
         images.append(seq_dir / row[col["image"]].strip())
     if not scans:

@@ -26,7 +26,11 @@ def read_image(path: str | os.PathLike, expected_size=None) -> np.ndarray:
     if not path.is_file():
         raise DataError(f"image {path}: file not found, expected an image for this frame")
     buf = np.fromfile(path, np.uint8)
-    image = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED) if buf.size else None
+    try:
+        image = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED) if buf.size else None
+    except cv2.error as err:  # e.g. a header claiming more pixels than OpenCV accepts
+        reason = str(err).strip().splitlines()[-1][:120]
+        raise DataError(f"image {path}: unreadable ({reason}), expected an image") from None
     if image is None:
         raise DataError(f"image {path}: unreadable, expected a PNG, JPEG or TIFF image")
     if image.dtype == np.uint16:

@@ -10,7 +10,10 @@ import os
 from pathlib import Path
 
 from lcpr_jax.data.frames import Frame, Sequence
+import numpy as np
+
 from lcpr_jax.data.poses import (
+    MAX_COORDINATE,
     camera_to_lidar_poses,
     check_timestamps,
     read_kitti_calib,
@@ -74,6 +77,14 @@ def read_kitti_sequence(
         )
     check_timestamps(times, seq_dir / "times.txt", max_gap_factor, allow_gaps)
     lidar_poses = camera_to_lidar_poses(cam_poses, calib["Tr"])
+    positions = lidar_poses[:, :3, 3]
+    with np.errstate(invalid="ignore"):
+        bad = np.flatnonzero(~(np.abs(positions) <= MAX_COORDINATE).all(axis=1))
+    if bad.size:
+        raise DataError(
+            f"KITTI poses {poses_file}: frame {bad[0]}'s LiDAR position (through Tr of "
+            f"calib.txt) is beyond {MAX_COORDINATE:g} m, expected metres of a recording"
+        )
     frames = [
         Frame(i, scan, image, float(t), lidar_poses[i, :3, 3].copy())
         for i, (scan, image, t) in enumerate(zip(scans, images, times, strict=True))

@@ -16,7 +16,13 @@ from pathlib import Path
 import numpy as np
 
 from lcpr_jax.data.frames import Frame, Sequence
-from lcpr_jax.data.poses import check_timestamps, nearest_indices
+from lcpr_jax.data.poses import (
+    MAX_COORDINATE,
+    check_finite,
+    check_timestamps,
+    nearest_indices,
+    read_text,
+)
 from lcpr_jax.data.scans import read_nclt_bin
 from lcpr_jax.errors import DataError
 
@@ -32,21 +38,20 @@ def _first_existing(candidates: list[Path], what: str, date: str) -> Path:
 def _utimes(files: list[Path], folder: Path) -> np.ndarray:
     try:
         return np.array([int(f.stem) for f in files], np.int64)
-    except ValueError as err:
+    except (ValueError, OverflowError) as err:
         raise DataError(
             f"NCLT folder {folder}: a file name is not a timestamp in microseconds ({err})"
         ) from err
 
 
 def read_groundtruth(path: str | os.PathLike) -> np.ndarray:
-    """NCLT ground-truth CSV -> float64 `[M, 7]` (utime, x, y, z, roll, pitch, yaw), sorted,
-    rows with NaN dropped (NCLT's first rows often are)."""
+    """NCLT ground-truth CSV -> float64 `[M, 7]` (utime, x, y, z, roll, pitch, yaw), sorted.
+
+    Rows with NaN or inf are dropped: silently at the start of the file (NCLT's first rows
+    often are NaN), with a warning elsewhere."""
     path = Path(path)
-    rows = []
-    try:
-        text = path.read_text()
-    except OSError as err:
-        raise DataError(f"NCLT ground truth {path}: cannot be read ({err})") from err
+    rows, numbers = [], []
+    text = read_text(path, "NCLT ground truth")
     for number, line in enumerate(text.splitlines(), start=1):
         fields = line.strip().split(",")
         if not line.strip() or (number == 1 and not fields[0].strip().lstrip("-").isdigit()):
@@ -61,11 +66,26 @@ def read_groundtruth(path: str | os.PathLike) -> np.ndarray:
                 "numbers, expected utime, x, y, z, roll, pitch, yaw"
             )
         rows.append(values)
+        numbers.append(number)
     gt = np.array(rows, np.float64).reshape(-1, 7)
-    gt = gt[np.isfinite(gt).all(axis=1)]
+    finite = np.isfinite(gt).all(axis=1)
+    leading = np.cumprod(~finite).astype(bool)  # the NaN rows NCLT starts with
+    dropped = np.flatnonzero(~finite & ~leading)
+    if dropped.size:
+        warnings.warn(
+            f"NCLT ground truth {path}: {dropped.size} rows with NaN or inf dropped "
+            f"(first line {numbers[dropped[0]]})",
+            stacklevel=2,
+        )
+    numbers = np.array(numbers, np.int64)[finite]
+    gt = gt[finite]
     if len(gt) == 0:
         raise DataError(f"NCLT ground truth {path}: no finite row, expected poses")
-    return gt[np.argsort(gt[:, 0], kind="stable")]
+    big = np.flatnonzero((np.abs(gt[:, 1:4]) > MAX_COORDINATE).any(axis=1))
+    if big.size:
+        check_finite(gt[big[0], 1:4], f"NCLT ground truth {path}", "position", numbers[big[0]])
+    order = np.argsort(gt[:, 0], kind="stable")
+    return gt[order]
 
 
 def read_nclt_sequence(

@@ -10,12 +10,50 @@ import numpy as np
 from lcpr_jax.errors import DataError
 
 
-def _lines(path: Path, what: str) -> list[str]:
+# Beyond this a coordinate is a damaged file, not a place: squared distances of such
+# values overflow, and every comparison in tuple mining and the loop ground truth fails.
+MAX_COORDINATE = 1e9  # metres
+MAX_SECONDS = 1e11  # any epoch in seconds (Unix time is about 1.7e9)
+
+
+def read_text(path: str | os.PathLike, what: str) -> str:
+    """The text of a small text file; DataError naming it when unreadable or not UTF-8."""
+    path = Path(path)
     try:
-        text = Path(path).read_text()
+        raw = path.read_bytes()
     except OSError as err:
         raise DataError(f"{what} {path}: cannot be read ({err.strerror or err})") from err
-    return text.splitlines()
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as err:
+        raise DataError(
+            f"{what} {path}: not a text file (byte {err.start} is not UTF-8), "
+            "expected numbers in plain text"
+        ) from None
+    if "\0" in text:
+        raise DataError(f"{what} {path}: holds NUL bytes, expected numbers in plain text")
+    return text
+
+
+def _lines(path: Path, what: str) -> list[str]:
+    return read_text(path, what).splitlines()
+
+
+def check_finite(values, source, what: str, line: int, limit: float = MAX_COORDINATE) -> None:
+    """DataError when numbers read from `source`'s `line` have NaN, inf or a magnitude
+    over `limit` (MAX_COORDINATE metres, or MAX_SECONDS for times)."""
+    values = np.asarray(values, np.float64)
+    if not np.isfinite(values).all():
+        raise DataError(f"{source}: line {line} has NaN or inf in its {what}, expected finite")
+    if (np.abs(values) > limit).any():
+        unit = "seconds" if limit == MAX_SECONDS else "metres"
+        raise DataError(
+            f"{source}: line {line} has a {what} beyond {limit:g}, expected {unit} of a recording"
+        )
+
+
+def _seconds(t: float) -> str:
+    return f"{t:.6f}" if abs(t) < 1e15 else f"{t:.6g}"
 
 
 def read_kitti_poses(path: str | os.PathLike) -> np.ndarray:
@@ -35,6 +73,7 @@ def read_kitti_poses(path: str | os.PathLike) -> np.ndarray:
                 f"poses {path}: line {number} has {len(values)} fields "
                 f"({line.strip()[:40]!r}), expected 12 numbers (a 3x4 matrix)"
             )
+        check_finite(row, f"poses {path}", "matrix", number)
         pose = np.eye(4)
         pose[:3] = np.reshape(row, (3, 4))
         poses.append(pose)
@@ -58,21 +97,28 @@ def read_kitti_calib(path: str | os.PathLike) -> dict[str, np.ndarray]:
         try:
             values = np.array([float(v) for v in rest.split()], np.float64)
         except ValueError as err:
-            raise DataError(f"calib {path}: line {number} ({key}) is not numbers") from err
+            raise DataError(f"calib {path}: line {number} ({key[:20]!r}) is not numbers") from err
+        check_finite(values, f"calib {path}", f"{key[:20]!r} matrix", number)
         if values.size == 12:
             calib[key.strip()] = values.reshape(3, 4)
         elif values.size == 9:
             calib[key.strip()] = values.reshape(3, 3)
         else:
             raise DataError(
-                f"calib {path}: line {number} ({key}) has {values.size} numbers, expected 12 or 9"
+                f"calib {path}: line {number} ({key[:20]!r}) has {values.size} numbers, "
+                "expected 12 or 9"
             )
     if "Tr" not in calib and "Tr_velo_to_cam" in calib:
         calib["Tr"] = calib["Tr_velo_to_cam"]
     if "Tr" not in calib:
         raise DataError(f"calib {path}: no Tr line, expected the velodyne-to-camera matrix")
     tr = np.eye(4)
+    if calib["Tr"].shape != (3, 4):
+        raise DataError(f"calib {path}: Tr has 9 numbers, expected 12 (a 3x4 matrix)")
     tr[:3] = calib["Tr"]
+    # The LiDAR poses are inv(Tr) @ T_cam @ Tr: a singular Tr has no such poses.
+    if np.linalg.cond(tr) > 1e12:
+        raise DataError(f"calib {path}: Tr is singular, expected a rigid velodyne-to-camera matrix")
     calib["Tr"] = tr
     return calib
 
@@ -110,6 +156,7 @@ def read_times(path: str | os.PathLike) -> np.ndarray:
             raise DataError(
                 f"times {path}: line {number} ({line.strip()[:40]!r}) is not a number of seconds"
             ) from err
+        check_finite(times[-1], f"times {path}", "timestamp", number, MAX_SECONDS)
     return np.array(times, np.float64)
 
 
@@ -137,8 +184,8 @@ def check_timestamps(
     if back.size:
         i = int(back[0])
         raise DataError(
-            f"timestamps {source}: frame {i + 1} ({times[i + 1]:.6f} s) is not after frame {i} "
-            f"({times[i]:.6f} s), expected increasing times"
+            f"timestamps {source}: frame {i + 1} ({_seconds(times[i + 1])} s) is not after "
+            f"frame {i} ({_seconds(times[i])} s), expected increasing times"
         )
     if allow_gaps or max_gap_factor <= 0:
         return

@@ -176,8 +176,15 @@ def prepare_sequence(
     # holds, so fixing a bad frame and running again resumes at that frame.
     fingerprint = _hash(layout, sizes)
     meta = _read_json(out / META)
+    if not isinstance(meta, dict):
+        meta = None
     if meta and meta.get("complete") and meta.get("fingerprint") == fingerprint:
-        return SequenceCache.open(out)
+        try:
+            return SequenceCache.open(out)
+        except DataError as err:
+            # Damaged after it was written (a truncated or replaced file): make it again.
+            warnings.warn(f"{err}; rebuilding it", stacklevel=2)
+            meta = None
 
     n = len(sequence)
     out.mkdir(parents=True, exist_ok=True)
@@ -188,7 +195,7 @@ def prepare_sequence(
         if record["layout"] == layout and record["done_sizes"] == _hash(sizes[: 2 * done]):
             source_size = tuple(record["source_image_size"])
             arrays = _open_arrays(out, n, image_size, num_points, create=False)
-    except (OSError, ValueError, KeyError, TypeError):
+    except (OSError, ValueError, EOFError, KeyError, TypeError):
         arrays = None  # no progress record, or a damaged partial cache: start over
     if arrays is None:
         source_size = read_image_size(sequence.frames[0].image_path)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +17,13 @@ NCLT_RECORD = np.dtype(
 NCLT_SCALE = 0.005
 NCLT_OFFSET = -100.0
 SCAN_SUFFIXES = (".bin", ".npy", ".pcd", ".ply")
+# A LiDAR sees a few hundred metres; a point beyond this is a damaged value (whose square
+# would overflow float32 in the network's distance computations), not a measurement.
+MAX_POINT_RANGE = 1e5  # metres
+
+
+class ScanPointsDroppedWarning(UserWarning):
+    """Points with NaN, inf or an absurd coordinate were dropped from a scan."""
 
 
 def _read_bytes(path: Path) -> bytes:
@@ -26,11 +34,26 @@ def _read_bytes(path: Path) -> bytes:
 
 
 def _check_points(path: Path, points: np.ndarray) -> np.ndarray:
-    """Rejects empty scans and scans without one finite x, y, z row."""
+    """Drops (with a warning) points whose x, y, z are not finite or beyond MAX_POINT_RANGE;
+    rejects empty scans and scans with no point left."""
     if points.shape[0] == 0:
         raise DataError(f"scan {path}: empty (0 points), expected at least one point")
-    if not np.isfinite(points[:, :3]).all(axis=1).any():
-        raise DataError(f"scan {path}: all {points.shape[0]} points are NaN or inf")
+    xyz = points[:, :3]
+    with np.errstate(invalid="ignore"):
+        keep = np.isfinite(xyz).all(axis=1) & (np.abs(xyz) <= MAX_POINT_RANGE).all(axis=1)
+    if not keep.any():
+        raise DataError(
+            f"scan {path}: all {points.shape[0]} points are NaN, inf or beyond "
+            f"{MAX_POINT_RANGE:g} m, expected LiDAR points"
+        )
+    if not keep.all():
+        warnings.warn(
+            f"scan {path}: {int((~keep).sum())} of {points.shape[0]} points are NaN, inf or "
+            f"beyond {MAX_POINT_RANGE:g} m, dropped",
+            ScanPointsDroppedWarning,
+            stacklevel=3,
+        )
+        points = points[keep]
     return points
 
 
@@ -66,15 +89,25 @@ def read_nclt_bin(path: str | os.PathLike) -> np.ndarray:
 
 
 def read_npy(path: str | os.PathLike) -> np.ndarray:
-    """`.npy` array `[n, C >= 3]` (x, y, z first) -> float32 `[n, C]`."""
+    """`.npy` array `[n, C >= 3]` of numbers (x, y, z first) -> float32 `[n, C]`."""
     path = Path(path)
     try:
-        arr = np.load(path, allow_pickle=False)
-    except (OSError, ValueError) as err:
-        raise DataError(f"scan {path}: not a readable .npy array ({err})") from err
-    if arr.ndim != 2 or arr.shape[1] < 3:
-        raise DataError(f"scan {path}: array of shape {arr.shape}, expected [n, 3 or more]")
-    return _check_points(path, np.asarray(arr, np.float32))
+        # Memory-mapped first: a header claiming more data than the file holds is an
+        # error here, not an attempt to allocate it.
+        arr = np.load(path, mmap_mode="r", allow_pickle=False)
+        if not isinstance(arr, np.ndarray):
+            raise ValueError("an .npz archive, not one array")
+        if arr.dtype.kind not in "biuf":
+            raise ValueError(f"dtype {arr.dtype}, expected numbers")
+        if arr.ndim != 2 or arr.shape[1] < 3:
+            raise DataError(f"scan {path}: array of shape {arr.shape}, expected [n, 3 or more]")
+        with np.errstate(over="ignore"):  # float64 beyond float32's range becomes inf, dropped
+            points = np.array(arr, np.float32)
+    except (OSError, ValueError, EOFError) as err:
+        if isinstance(err, DataError):
+            raise
+        raise DataError(f"scan {path}: not a readable .npy array ({err})") from None
+    return _check_points(path, points)
 
 
 def read_open3d(path: str | os.PathLike) -> np.ndarray:
@@ -87,7 +120,8 @@ def read_open3d(path: str | os.PathLike) -> np.ndarray:
     # Open3D prints a warning and returns an empty cloud on unreadable files; the
     # emptiness check below turns that into a DataError.
     cloud = o3d.io.read_point_cloud(str(path))
-    points = np.asarray(cloud.points, np.float32).reshape(-1, 3)
+    with np.errstate(over="ignore"):  # beyond float32's range becomes inf, dropped
+        points = np.asarray(cloud.points, np.float32).reshape(-1, 3)
     if points.shape[0] == 0:
         raise DataError(f"scan {path}: empty or unreadable point cloud, expected points")
     return _check_points(path, points)
