@@ -13,6 +13,7 @@ different input sizes apart):
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from dataclasses import dataclass
@@ -20,10 +21,22 @@ from pathlib import Path
 
 import numpy as np
 
+from lcpr_jax.data.npy import open_npy
 from lcpr_jax.errors import DataError
 
 ARRAYS = ("images", "points", "positions", "timestamps")
 META = "meta.json"
+# Positions and timestamps decide the ground truth and are small: meta.json keeps their
+# checksums, checked on every open. Images and points are too large to hash at each open.
+CHECKSUMMED = ("positions", "timestamps")
+
+
+def checksums(arrays: dict) -> dict:
+    """{name: sha256 of the array's bytes} for the CHECKSUMMED arrays."""
+    return {
+        name: hashlib.sha256(np.ascontiguousarray(arrays[name]).tobytes()).hexdigest()
+        for name in CHECKSUMMED
+    }
 
 
 def sequence_cache_dir(cache_dir: str | os.PathLike, sequence: str, image_size, num_points) -> Path:
@@ -70,12 +83,7 @@ class SequenceCache:
         arrays = {}
         for name in ARRAYS:
             file = path / f"{name}.npy"
-            try:
-                arrays[name] = np.load(file, mmap_mode="r")
-            except (OSError, ValueError, EOFError) as err:
-                raise DataError(f"cache {file}: unreadable ({err})") from err
-            if not isinstance(arrays[name], np.ndarray):
-                raise DataError(f"cache {file}: not one .npy array")
+            arrays[name] = open_npy(file, "cache")
         _check_layout(path, arrays, meta)
         return cls(path=path, name=str(meta.get("sequence", path.name)), meta=meta, **arrays)
 
@@ -102,11 +110,28 @@ def _check_layout(path: Path, arrays: dict, meta: dict) -> None:
                 f"cache {path / name}.npy: {arr.dtype} {arr.shape}, expected "
                 f"{np.dtype(dtype)} {shown} (a damaged cache; delete it and run prepare again)"
             )
-    for name in ("positions", "timestamps"):
+    # Points reach the network: a NaN there would make NaN descriptors without a word.
+    # Read in blocks of frames so a large cache is checked without a copy of it.
+    points = arrays["points"]
+    for start in range(0, points.shape[0], 256):
+        block = points[start : start + 256]
+        if not np.isfinite(block).all():
+            frame = start + int(np.flatnonzero(~np.isfinite(block).all(axis=(1, 2)))[0])
+            raise DataError(
+                f"cache {path / 'points'}.npy: frame {frame} holds NaN or inf (a damaged "
+                "cache; delete it and run prepare again)"
+            )
+    saved = meta.get("checksums")
+    for name in CHECKSUMMED:
         if not np.isfinite(arrays[name]).all():
             raise DataError(
                 f"cache {path / name}.npy: holds NaN or inf (a damaged cache; delete it and "
                 "run prepare again)"
+            )
+        if isinstance(saved, dict) and saved.get(name) != checksums(arrays)[name]:
+            raise DataError(
+                f"cache {path / name}.npy: its checksum differs from {META}'s (a damaged "
+                "cache; delete it and run prepare again)"
             )
 
 
@@ -125,7 +150,10 @@ def write_sequence_cache(
     np.save(path / "points.npy", np.asarray(points, np.float32))
     np.save(path / "positions.npy", np.asarray(positions, np.float64))
     np.save(path / "timestamps.npy", np.asarray(timestamps, np.float64))
-    meta = {**meta, "num_frames": int(len(positions)), "complete": True}
+    arrays = {"positions": np.asarray(positions, np.float64)}
+    arrays["timestamps"] = np.asarray(timestamps, np.float64)
+    meta = {**meta, "num_frames": int(len(positions)), "checksums": checksums(arrays)}
+    meta["complete"] = True
     tmp = path / (META + ".tmp")
     tmp.write_text(json.dumps(meta, indent=2))
     tmp.replace(path / META)

@@ -21,10 +21,11 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from lcpr_jax.data.cache import META, SequenceCache, sequence_cache_dir
+from lcpr_jax.data.cache import META, SequenceCache, checksums, sequence_cache_dir
 from lcpr_jax.data.frames import Sequence
 from lcpr_jax.data.images import image_size as read_image_size
 from lcpr_jax.data.images import read_image
+from lcpr_jax.data.npy import open_npy
 from lcpr_jax.data.preprocess import resample_points, resize_image
 from lcpr_jax.errors import DataError, LcprError
 
@@ -66,9 +67,10 @@ def _write_json(path: Path, data: dict) -> None:
 
 def _read_json(path: Path) -> dict | None:
     try:
-        return json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError):
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):  # missing, not UTF-8, not JSON
         return None
+    return data if isinstance(data, dict) else None
 
 
 def _open_arrays(out: Path, n: int, image_size, num_points: int, create: bool) -> dict:
@@ -85,7 +87,7 @@ def _open_arrays(out: Path, n: int, image_size, num_points: int, create: bool) -
         if create:
             arrays[name] = np.lib.format.open_memmap(file, mode="w+", dtype=dtype, shape=shape)
         else:
-            arr = np.load(file, mmap_mode="r+")
+            arr = open_npy(file, "cache", mmap_mode="r+")
             if arr.shape != shape or arr.dtype != dtype:
                 raise ValueError(f"{file}: {arr.shape} {arr.dtype}, expected {shape} {dtype}")
             arrays[name] = arr
@@ -176,8 +178,6 @@ def prepare_sequence(
     # holds, so fixing a bad frame and running again resumes at that frame.
     fingerprint = _hash(layout, sizes)
     meta = _read_json(out / META)
-    if not isinstance(meta, dict):
-        meta = None
     if meta and meta.get("complete") and meta.get("fingerprint") == fingerprint:
         try:
             return SequenceCache.open(out)
@@ -250,6 +250,9 @@ def prepare_sequence(
             "num_frames": n,
             "source_image_size": list(source_size),
             "fingerprint": fingerprint,
+            "checksums": checksums(
+                {"positions": sequence.positions, "timestamps": sequence.timestamps}
+            ),
             "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
             "complete": True,
         },

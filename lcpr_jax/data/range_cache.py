@@ -19,6 +19,7 @@ from tqdm import tqdm
 
 from lcpr_jax.baselines.range_image import project
 from lcpr_jax.data.cache import SequenceCache
+from lcpr_jax.data.npy import open_npy
 from lcpr_jax.errors import ConfigError, DataError
 
 RANGE_FILE = "range_images.npy"
@@ -46,9 +47,10 @@ def range_image_params(data_config) -> dict | None:
 
 def _read_meta(cache: SequenceCache) -> dict:
     try:
-        return json.loads((cache.path / RANGE_META).read_text())
-    except (OSError, json.JSONDecodeError):
+        meta = json.loads((cache.path / RANGE_META).read_text())
+    except (OSError, ValueError):  # missing, not UTF-8, not JSON
         return {}
+    return meta if isinstance(meta, dict) else {}
 
 
 def ensure_range_images(cache: SequenceCache, sequence, params: dict, progress: bool = True):
@@ -63,8 +65,11 @@ def ensure_range_images(cache: SequenceCache, sequence, params: dict, progress: 
         and made == params
         and meta.get("cache") == cache.meta.get("fingerprint")
     ):
-        cache.range_images = _open(file, len(cache), params)
-        return cache
+        try:
+            cache.range_images = _open(file, len(cache), params)
+            return cache
+        except DataError:
+            pass  # damaged since it was written: compute it again
     if len(sequence) != len(cache):
         raise DataError(
             f"cache {cache.path}: {len(cache)} frames but its sequence lists {len(sequence)}; "
@@ -100,10 +105,7 @@ def ensure_range_images(cache: SequenceCache, sequence, params: dict, progress: 
 
 
 def _open(file, n: int, params: dict) -> np.ndarray:
-    try:
-        arr = np.load(file, mmap_mode="r")
-    except (OSError, ValueError) as err:
-        raise DataError(f"range images {file}: unreadable ({err})") from err
+    arr = open_npy(file, "range images")
     shape = (n, params["height"], params["width"])
     if arr.shape != shape or arr.dtype != np.float32:
         raise DataError(f"range images {file}: {arr.shape} {arr.dtype}, expected {shape} float32")

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lcpr_jax.data.npy import open_npy
 from lcpr_jax.errors import DataError
 
 KITTI_RECORD = np.dtype("<f4")  # x, y, z, reflectance: 4 of them a point
@@ -91,21 +92,15 @@ def read_nclt_bin(path: str | os.PathLike) -> np.ndarray:
 def read_npy(path: str | os.PathLike) -> np.ndarray:
     """`.npy` array `[n, C >= 3]` of numbers (x, y, z first) -> float32 `[n, C]`."""
     path = Path(path)
+    arr = open_npy(path, "scan")
+    if arr.dtype.kind not in "biuf":
+        raise DataError(f"scan {path}: array of dtype {arr.dtype}, expected numbers")
+    if arr.ndim != 2 or arr.shape[1] < 3:
+        raise DataError(f"scan {path}: array of shape {arr.shape}, expected [n, 3 or more]")
     try:
-        # Memory-mapped first: a header claiming more data than the file holds is an
-        # error here, not an attempt to allocate it.
-        arr = np.load(path, mmap_mode="r", allow_pickle=False)
-        if not isinstance(arr, np.ndarray):
-            raise ValueError("an .npz archive, not one array")
-        if arr.dtype.kind not in "biuf":
-            raise ValueError(f"dtype {arr.dtype}, expected numbers")
-        if arr.ndim != 2 or arr.shape[1] < 3:
-            raise DataError(f"scan {path}: array of shape {arr.shape}, expected [n, 3 or more]")
         with np.errstate(over="ignore"):  # float64 beyond float32's range becomes inf, dropped
             points = np.array(arr, np.float32)
-    except (OSError, ValueError, EOFError) as err:
-        if isinstance(err, DataError):
-            raise
+    except (OSError, ValueError) as err:  # e.g. the file shrank while mapped
         raise DataError(f"scan {path}: not a readable .npy array ({err})") from None
     return _check_points(path, points)
 
