@@ -16,6 +16,7 @@ from pathlib import Path
 from absl import app, flags, logging
 from ml_collections import config_flags
 
+from lcpr_jax.command_line import parse_flags
 from lcpr_jax.train import distributed
 
 _CONFIG = config_flags.DEFINE_config_file(
@@ -94,4 +95,4 @@ def main(argv):
 
 if __name__ == "__main__":
     sys.argv = _normalise_argv(sys.argv)
-    app.run(main)
+    app.run(main, flags_parser=parse_flags)

@@ -11,6 +11,7 @@ import sys
 from absl import app, flags, logging
 from ml_collections import config_flags
 
+from lcpr_jax.command_line import parse_flags
 from lcpr_jax.train import distributed
 
 _CONFIG = config_flags.DEFINE_config_file(
@@ -46,4 +47,4 @@ def main(argv):
 
 
 if __name__ == "__main__":
-    app.run(main)
+    app.run(main, flags_parser=parse_flags)

@@ -68,6 +68,12 @@ class LoopDetector:
         from lcpr_jax.train.checkpoints import load_variables
 
         config, variables = load_variables(workdir, which)
+        from lcpr_jax.checkpoint_fit import check_variables_fit
+        from lcpr_jax.models import build_model
+
+        check_variables_fit(
+            variables, build_model(config.model), config.data, f"checkpoint {which} of {workdir}"
+        )
         if threshold is None:
             threshold = saved_threshold(workdir)
         return cls.from_variables(config, variables, threshold, min_gap)

@@ -192,6 +192,7 @@ def evaluate(
     Raises:
       CheckpointError, DataError, ConfigError with a one-sentence message.
     """
+    from lcpr_jax.checkpoint_fit import check_variables_fit
     from lcpr_jax.data.pipeline import ensure_caches
     from lcpr_jax.models import build_model
 
@@ -218,6 +219,7 @@ def evaluate(
         from lcpr_jax.train.checkpoints import load_variables
 
         _, variables = load_variables(workdir, checkpoint)
+        check_variables_fit(variables, model, config.data, f"checkpoint {checkpoint} of {workdir}")
         primary = base
     run_vars = []
     for run in runs or ():

@@ -1,0 +1,122 @@
+"""Flag parsing for train.py and evaluate.py: a bad --config becomes one sentence, not a
+traceback (a syntax error in the file, an unknown key, an override of the wrong type)."""
+
+from __future__ import annotations
+
+import sys
+
+from absl import flags
+
+from lcpr_jax.config_file import load_config
+from lcpr_jax.errors import ConfigError, LcprError
+
+
+def _config_file(argv) -> str:
+    for i, arg in enumerate(argv):
+        if arg.startswith("--config="):
+            return arg.split("=", 1)[1]
+        if arg == "--config" and i + 1 < len(argv):
+            return argv[i + 1]
+    return "configs/default.py"
+
+
+def _override_naming(argv, key: str) -> str | None:
+    """The `--config.a.b=v` argument whose path holds `key`, e.g. for an unknown key."""
+    for arg in argv:
+        if arg.startswith("--config.") and key in arg.split("=", 1)[0].split("."):
+            return arg
+    return None
+
+
+def _kind(value) -> str:
+    if isinstance(value, bool):
+        return "bool"
+    if isinstance(value, int | float):
+        return "number" if isinstance(value, float) else "int"
+    if isinstance(value, tuple | list):
+        return "sequence"
+    return type(value).__name__
+
+
+def _fits(old, new) -> bool:
+    """Whether an override `new` has the kind of the config file's value `old`."""
+    if old is None or new is None:
+        return True
+    if _kind(old) == "number":
+        return _kind(new) in ("number", "int")
+    if _kind(old) != _kind(new):
+        return False
+    if _kind(old) == "sequence" and len(old) and len(new):
+        return all(_fits(old[0], item) for item in new)
+    return True
+
+
+def _leaf(config, dotted: str):
+    for key in dotted.split("."):
+        config = config[key]
+    return config
+
+
+def check_override_types(config, argv) -> None:
+    """ConfigError naming the `--config.a.b=v` whose value is not of the kind the config
+    file has there (config_flags checks numbers and strings, not a tuple's items)."""
+    overrides = [a for a in argv if a.startswith("--config.") and "=" in a]
+    if not overrides:
+        return
+    try:
+        fresh = load_config(_config_file(argv))
+    except Exception:  # e.g. a spec config_flags resolves otherwise: nothing to compare
+        return
+    for arg in overrides:
+        dotted = arg[len("--config.") :].split("=", 1)[0]
+        try:
+            old, new = _leaf(fresh, dotted), _leaf(config, dotted)
+        except (KeyError, AttributeError, TypeError):
+            continue
+        if not _fits(old, new):
+            raise ConfigError(
+                f"{arg}: {new!r} is not of the config's kind, expected e.g. {old!r}"
+            )
+
+
+def describe(err: Exception, argv) -> str:
+    """One sentence for an error raised while the flags (and the config file) were read."""
+    if isinstance(err, SyntaxError):
+        return (
+            f"config file {err.filename or _config_file(argv)}: syntax error at line "
+            f"{err.lineno} ({err.msg}), expected a Python file with get_config()"
+        )
+    if isinstance(err, LcprError | flags.Error):
+        lines = [line for line in str(err).splitlines() if line.strip()]
+        if any(line.startswith("Traceback") for line in lines):
+            # config_flags wraps the config file's own error, traceback and all: keep the
+            # flag and the last line (the error itself).
+            flag = lines[0].split(": Error whilst", 1)[0]
+            return f"{flag}: {lines[-1].strip()}"
+        return lines[0] if lines else type(err).__name__
+    if isinstance(err, OSError):
+        return f"config file {_config_file(argv)}: not found or unreadable"
+    if isinstance(err, AttributeError | KeyError):
+        key = str(err).strip("\"'")
+        arg = _override_naming(argv, key)
+        if arg:
+            return f"{arg}: the config has no key {key!r}, expected one of its keys (a typo?)"
+    message = str(err).splitlines()[0] if str(err) else ""
+    return f"--config {_config_file(argv)}: reading it raised {type(err).__name__} {message}"
+
+
+def parse_flags(argv):
+    """absl `flags_parser` for `app.run`: the remaining arguments, or exit 2 with one line."""
+    try:
+        rest = flags.FLAGS(argv)
+        named = any(a == "--config" or a.startswith("--config") for a in argv[1:])
+        if named and "config" in flags.FLAGS:
+            # config_flags defers a file it could not load to the first use of the config
+            # (evaluate.py without --config never uses it: the run's config.json serves).
+            config = flags.FLAGS["config"].value
+            config.get("model")
+            check_override_types(config, argv[1:])
+        return rest
+    except Exception as err:  # the user's config file runs here: any error is theirs
+        print(f"error: {describe(err, argv[1:])}", file=sys.stderr)
+        sys.exit(2)
