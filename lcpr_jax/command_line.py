@@ -74,9 +74,7 @@ def check_override_types(config, argv) -> None:
         except (KeyError, AttributeError, TypeError):
             continue
         if not _fits(old, new):
-            raise ConfigError(
-                f"{arg}: {new!r} is not of the config's kind, expected e.g. {old!r}"
-            )
+            raise ConfigError(f"{arg}: {new!r} is not of the config's kind, expected e.g. {old!r}")
 
 
 def describe(err: Exception, argv) -> str:

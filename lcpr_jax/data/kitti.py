@@ -9,9 +9,9 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from lcpr_jax.data.frames import Frame, Sequence
 import numpy as np
 
+from lcpr_jax.data.frames import Frame, Sequence
 from lcpr_jax.data.poses import (
     MAX_COORDINATE,
     camera_to_lidar_poses,

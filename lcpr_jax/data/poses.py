@@ -9,7 +9,6 @@ import numpy as np
 
 from lcpr_jax.errors import DataError
 
-
 # Beyond this a coordinate is a damaged file, not a place: squared distances of such
 # values overflow, and every comparison in tuple mining and the loop ground truth fails.
 MAX_COORDINATE = 1e9  # metres

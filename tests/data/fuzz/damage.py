@@ -65,8 +65,19 @@ def damaged_bytes(draw, original: bytes):
     deleted stretch, a flipped byte, an empty file, the file twice."""
     n = len(original)
     kind = draw(
-        st.sampled_from(["truncate", "random", "overwrite", "insert", "delete", "flip", "empty",
-                         "twice", "same"])  # fmt: skip
+        st.sampled_from(
+            [
+                "truncate",
+                "random",
+                "overwrite",
+                "insert",
+                "delete",
+                "flip",
+                "empty",
+                "twice",
+                "same",
+            ]
+        )  # fmt: skip
     )
     at = draw(st.integers(0, n))
     junk = draw(st.binary(min_size=1, max_size=64))
@@ -103,9 +114,24 @@ def damaged_lines(draw, original: str, sep: str | None = None, keep_first: bool 
     first = 1 if keep_first else 0
     body = list(range(first, len(lines)))
     kind = draw(
-        st.sampled_from(["number", "number", "number", "duplicate", "drop", "swap", "reverse",
-                         "shuffle", "add_field", "drop_field", "blank", "encoding", "crlf",
-                         "float"])  # fmt: skip
+        st.sampled_from(
+            [
+                "number",
+                "number",
+                "number",
+                "duplicate",
+                "drop",
+                "swap",
+                "reverse",
+                "shuffle",
+                "add_field",
+                "drop_field",
+                "blank",
+                "encoding",
+                "crlf",
+                "float",
+            ]
+        )  # fmt: skip
     )
     out = list(lines)
     row = draw(st.sampled_from(body)) if body else 0

@@ -163,9 +163,17 @@ def test_generic_bin_through_read_scan(tmp_path, budget):
 
 
 IMAGE_KINDS = st.sampled_from(
-    [(".png", "u1", 3), (".png", "u1", 1), (".png", "u1", 4), (".png", "<u2", 3),
-     (".jpg", "u1", 3), (".tiff", "u1", 3), (".tiff", "<u2", 1), (".tiff", "<f4", 3),
-     (".tiff", "<f8", 1)]  # fmt: skip
+    [
+        (".png", "u1", 3),
+        (".png", "u1", 1),
+        (".png", "u1", 4),
+        (".png", "<u2", 3),
+        (".jpg", "u1", 3),
+        (".tiff", "u1", 3),
+        (".tiff", "<u2", 1),
+        (".tiff", "<f4", 3),
+        (".tiff", "<f8", 1),
+    ]  # fmt: skip
 )
 
 

@@ -42,7 +42,11 @@ def kitti(tmp_path):
 
 def _files(root):
     seq = root / "sequences" / "00"
-    return {"poses": root / "poses" / "00.txt", "times": seq / "times.txt", "calib": seq / "calib.txt"}
+    return {
+        "poses": root / "poses" / "00.txt",
+        "times": seq / "times.txt",
+        "calib": seq / "calib.txt",
+    }
 
 
 @pytest.mark.parametrize("budget", BUDGETS)
