@@ -87,7 +87,7 @@ def test_nclt_packed_bin(tmp_path, budget):
 
 
 NPY_DTYPES = st.sampled_from(
-    ["<f4", ">f4", "<f8", "<f2", "<i4", "|u1", "|b1", "<c8", "<U2", "<M8[s]", "<i8"]
+    ["<f4", "<f4", ">f4", "<f8", "<f8", "<f2", "<i4", "|u1", "|b1", "<c8", "<U2", "<M8[s]", "<i8"]
 )
 
 
@@ -96,7 +96,9 @@ def npy_bytes(draw, path):
     """An array of any small shape and dtype (NaN, inf, absurd values included), saved as
     .npy, then maybe byte damage (truncated headers and data included)."""
     dtype = np.dtype(draw(NPY_DTYPES))
-    shape = draw(hnp.array_shapes(min_dims=0, max_dims=3, min_side=0, max_side=6))
+    # Half of them the right rank ([n, 3..5]), so the values, not only the shape, are tried.
+    good_shape = st.tuples(st.integers(1, 8), st.integers(3, 5))
+    shape = draw(good_shape | hnp.array_shapes(min_dims=0, max_dims=3, min_side=0, max_side=6))
     if dtype.kind == "f":
         elements = st.floats(width=min(64, 8 * dtype.itemsize), allow_subnormal=False)
         arr = draw(hnp.arrays(dtype, shape, elements=elements))
@@ -104,7 +106,8 @@ def npy_bytes(draw, path):
         arr = draw(hnp.arrays(dtype, shape))
     np.save(path, arr)
     raw = path.read_bytes()
-    return arr, (draw(damaged_bytes(raw)) if draw(st.booleans()) else raw)
+    damaged = draw(damaged_bytes(raw)) if draw(st.booleans()) else raw
+    return arr, damaged, damaged == raw
 
 
 @pytest.mark.parametrize("budget", BUDGETS)
@@ -112,17 +115,18 @@ def test_npy(tmp_path, budget):
     path = tmp_path / "0000.npy"
 
     def check(example):
-        arr, raw = example
+        arr, raw, intact = example
         path.write_bytes(raw)
         points = read_or_named_error(lambda: read_npy(path), path)
-        if points is None:
-            return
-        _check_points(points, 3)
-        if arr.ndim == 2 and arr.shape[1] >= 3 and arr.dtype.kind in "biuf":
+        valid = arr.ndim == 2 and arr.shape[1] >= 3 and arr.dtype.kind in "biuf"
+        if intact and valid:
             with np.errstate(over="ignore"):
                 want = _valid_rows(arr.astype(np.float32))
-            if points.shape == want.shape:  # undamaged (or damage that kept the array)
+            if len(want):  # an intact array with a point must read, and exactly
+                assert points is not None
                 np.testing.assert_array_equal(points, want)
+        if points is not None:
+            _check_points(points, 3)
 
     run(budget, npy_bytes(path), check)
 
