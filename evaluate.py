@@ -17,6 +17,7 @@ from absl import app, flags, logging
 from ml_collections import config_flags
 
 from lcpr_jax import multihost
+from lcpr_jax.command_line import parse_flags
 
 _CONFIG = config_flags.DEFINE_config_file(
     "config", "configs/default.py", "Config file, optionally with :variant.", lock_config=True
@@ -95,4 +96,4 @@ def main(argv):
 
 if __name__ == "__main__":
     sys.argv = _normalise_argv(sys.argv)
-    app.run(main)
+    app.run(main, flags_parser=parse_flags)

@@ -13,6 +13,7 @@ different input sizes apart):
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from dataclasses import dataclass
@@ -20,10 +21,22 @@ from pathlib import Path
 
 import numpy as np
 
+from lcpr_jax.data.npy import open_npy
 from lcpr_jax.errors import DataError
 
 ARRAYS = ("images", "points", "positions", "timestamps")
 META = "meta.json"
+# Positions and timestamps decide the ground truth and are small: meta.json keeps their
+# checksums, checked on every open. Images and points are too large to hash at each open.
+CHECKSUMMED = ("positions", "timestamps")
+
+
+def checksums(arrays: dict) -> dict:
+    """{name: sha256 of the array's bytes} for the CHECKSUMMED arrays."""
+    return {
+        name: hashlib.sha256(np.ascontiguousarray(arrays[name]).tobytes()).hexdigest()
+        for name in CHECKSUMMED
+    }
 
 
 def sequence_cache_dir(cache_dir: str | os.PathLike, sequence: str, image_size, num_points) -> Path:
@@ -52,28 +65,74 @@ class SequenceCache:
 
     @classmethod
     def open(cls, path: str | os.PathLike) -> SequenceCache:
+        """Opens and checks a cache folder: DataError naming the file when `meta.json` is
+        missing or unfinished, or an array is unreadable, of another dtype or shape than
+        the layout (and `meta.json`) says, or positions / timestamps are not finite."""
         path = Path(path)
         meta_file = path / META
         if not meta_file.is_file():
             raise DataError(f"cache {path}: no {META}; run `python -m lcpr_jax.data.prepare` first")
         try:
             meta = json.loads(meta_file.read_text())
-        except (OSError, json.JSONDecodeError) as err:
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
             raise DataError(f"cache {meta_file}: unreadable ({err})") from err
+        if not isinstance(meta, dict):
+            raise DataError(f"cache {meta_file}: not a JSON object, expected the cache's settings")
         if not meta.get("complete"):
             raise DataError(f"cache {path}: incomplete (interrupted prepare); run prepare again")
         arrays = {}
         for name in ARRAYS:
             file = path / f"{name}.npy"
-            try:
-                arrays[name] = np.load(file, mmap_mode="r")
-            except (OSError, ValueError) as err:
-                raise DataError(f"cache {file}: unreadable ({err})") from err
-        n = arrays["positions"].shape[0]
-        for name, arr in arrays.items():
-            if arr.shape[0] != n:
-                raise DataError(f"cache {path / name}.npy: {arr.shape[0]} rows, expected {n}")
-        return cls(path=path, name=meta.get("sequence", path.name), meta=meta, **arrays)
+            arrays[name] = open_npy(file, "cache")
+        _check_layout(path, arrays, meta)
+        return cls(path=path, name=str(meta.get("sequence", path.name)), meta=meta, **arrays)
+
+
+def _check_layout(path: Path, arrays: dict, meta: dict) -> None:
+    n = meta.get("num_frames", arrays["positions"].shape[0] if arrays["positions"].ndim else 0)
+    size = meta.get("image_size")
+    if not (isinstance(size, list) and len(size) == 2):
+        size = [None, None]  # caches written by write_sequence_cache may not say
+    want = {
+        "images": (np.uint8, (n, *size, 3)),
+        "points": (np.float32, (n, meta.get("num_points"), 3)),
+        "positions": (np.float64, (n, 3)),
+        "timestamps": (np.float64, (n,)),
+    }
+    for name, (dtype, shape) in want.items():
+        arr = arrays[name]
+        fits = arr.ndim == len(shape) and all(
+            w is None or a == w for a, w in zip(arr.shape, shape, strict=True)
+        )
+        if arr.dtype != dtype or not fits:
+            shown = tuple("?" if w is None else w for w in shape)
+            raise DataError(
+                f"cache {path / name}.npy: {arr.dtype} {arr.shape}, expected "
+                f"{np.dtype(dtype)} {shown} (a damaged cache; delete it and run prepare again)"
+            )
+    # Points reach the network: a NaN there would make NaN descriptors without a word.
+    # Read in blocks of frames so a large cache is checked without a copy of it.
+    points = arrays["points"]
+    for start in range(0, points.shape[0], 256):
+        block = points[start : start + 256]
+        if not np.isfinite(block).all():
+            frame = start + int(np.flatnonzero(~np.isfinite(block).all(axis=(1, 2)))[0])
+            raise DataError(
+                f"cache {path / 'points'}.npy: frame {frame} holds NaN or inf (a damaged "
+                "cache; delete it and run prepare again)"
+            )
+    saved = meta.get("checksums")
+    for name in CHECKSUMMED:
+        if not np.isfinite(arrays[name]).all():
+            raise DataError(
+                f"cache {path / name}.npy: holds NaN or inf (a damaged cache; delete it and "
+                "run prepare again)"
+            )
+        if isinstance(saved, dict) and saved.get(name) != checksums(arrays)[name]:
+            raise DataError(
+                f"cache {path / name}.npy: its checksum differs from {META}'s (a damaged "
+                "cache; delete it and run prepare again)"
+            )
 
 
 def write_sequence_cache(
@@ -91,7 +150,10 @@ def write_sequence_cache(
     np.save(path / "points.npy", np.asarray(points, np.float32))
     np.save(path / "positions.npy", np.asarray(positions, np.float64))
     np.save(path / "timestamps.npy", np.asarray(timestamps, np.float64))
-    meta = {**meta, "num_frames": int(len(positions)), "complete": True}
+    arrays = {"positions": np.asarray(positions, np.float64)}
+    arrays["timestamps"] = np.asarray(timestamps, np.float64)
+    meta = {**meta, "num_frames": int(len(positions)), "checksums": checksums(arrays)}
+    meta["complete"] = True
     tmp = path / (META + ".tmp")
     tmp.write_text(json.dumps(meta, indent=2))
     tmp.replace(path / META)

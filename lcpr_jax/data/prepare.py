@@ -25,10 +25,11 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from lcpr_jax.data.cache import META, SequenceCache, sequence_cache_dir
+from lcpr_jax.data.cache import META, SequenceCache, checksums, sequence_cache_dir
 from lcpr_jax.data.frames import Sequence
 from lcpr_jax.data.images import image_size as read_image_size
 from lcpr_jax.data.images import read_image
+from lcpr_jax.data.npy import open_npy
 from lcpr_jax.data.preprocess import resample_points, resize_image
 from lcpr_jax.errors import DataError, LcprError
 
@@ -70,9 +71,10 @@ def _write_json(path: Path, data: dict) -> None:
 
 def _read_json(path: Path) -> dict | None:
     try:
-        return json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError):
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):  # missing, not UTF-8, not JSON
         return None
+    return data if isinstance(data, dict) else None
 
 
 def _open_arrays(out: Path, n: int, image_size, num_points: int, create: bool) -> dict:
@@ -89,7 +91,7 @@ def _open_arrays(out: Path, n: int, image_size, num_points: int, create: bool) -
         if create:
             arrays[name] = np.lib.format.open_memmap(file, mode="w+", dtype=dtype, shape=shape)
         else:
-            arr = np.load(file, mmap_mode="r+")
+            arr = open_npy(file, "cache", mmap_mode="r+")
             if arr.shape != shape or arr.dtype != dtype:
                 raise ValueError(f"{file}: {arr.shape} {arr.dtype}, expected {shape} {dtype}")
             arrays[name] = arr
@@ -181,7 +183,12 @@ def prepare_sequence(
     fingerprint = _hash(layout, sizes)
     meta = _read_json(out / META)
     if meta and meta.get("complete") and meta.get("fingerprint") == fingerprint:
-        return SequenceCache.open(out)
+        try:
+            return SequenceCache.open(out)
+        except DataError as err:
+            # Damaged after it was written (a truncated or replaced file): make it again.
+            warnings.warn(f"{err}; rebuilding it", stacklevel=2)
+            meta = None
 
     n = len(sequence)
     out.mkdir(parents=True, exist_ok=True)
@@ -192,7 +199,7 @@ def prepare_sequence(
         if record["layout"] == layout and record["done_sizes"] == _hash(sizes[: 2 * done]):
             source_size = tuple(record["source_image_size"])
             arrays = _open_arrays(out, n, image_size, num_points, create=False)
-    except (OSError, ValueError, KeyError, TypeError):
+    except (OSError, ValueError, EOFError, KeyError, TypeError):
         arrays = None  # no progress record, or a damaged partial cache: start over
     if arrays is None:
         source_size = read_image_size(sequence.frames[0].image_path)
@@ -247,6 +254,9 @@ def prepare_sequence(
             "num_frames": n,
             "source_image_size": list(source_size),
             "fingerprint": fingerprint,
+            "checksums": checksums(
+                {"positions": sequence.positions, "timestamps": sequence.timestamps}
+            ),
             "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
             "complete": True,
         },

@@ -151,6 +151,7 @@ def evaluate(
     from lcpr_jax.data.range_cache import supplied_extras
     from lcpr_jax.models import build_model
     from lcpr_jax.models.inputs import check_inputs
+    from lcpr_jax.runs.checkpoint_fit import check_variables_fit
 
     e = config.eval
     protocol = protocol or e.protocol
@@ -176,6 +177,7 @@ def evaluate(
         from lcpr_jax.runs.checkpoints import load_variables
 
         _, variables = load_variables(workdir, checkpoint)
+        check_variables_fit(variables, model, config.data, f"checkpoint {checkpoint} of {workdir}")
         primary = base
     run_vars = []
     for run in runs or ():
