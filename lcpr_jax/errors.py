@@ -19,3 +19,7 @@ class CheckpointError(LcprError):
 
 class TrainingError(LcprError):
     """Training cannot go on (for example the loss became non-finite)."""
+
+
+class MissingPackageError(LcprError, ImportError):
+    """An optional package (an extra of pyproject.toml) is needed here and not installed."""

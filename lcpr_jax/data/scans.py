@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from lcpr_jax.errors import DataError
+from lcpr_jax.open3d_import import import_open3d
 
 KITTI_RECORD = np.dtype("<f4")  # x, y, z, reflectance: 4 of them a point
 NCLT_RECORD = np.dtype(
@@ -82,7 +83,7 @@ def read_open3d(path: str | os.PathLike) -> np.ndarray:
     path = Path(path)
     if not path.is_file():
         raise DataError(f"scan {path}: file not found")
-    import open3d as o3d  # lazily: only this format needs it
+    o3d = import_open3d(f"scan {path}: reading .pcd/.ply")  # lazily: only this format needs it
 
     # Open3D prints a warning and returns an empty cloud on unreadable files; the
     # emptiness check below turns that into a DataError.

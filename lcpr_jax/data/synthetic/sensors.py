@@ -10,6 +10,7 @@ from lcpr_jax.data.synthetic import meshes as m
 from lcpr_jax.data.synthetic import shading
 from lcpr_jax.data.synthetic.calib import intrinsics
 from lcpr_jax.errors import ConfigError
+from lcpr_jax.open3d_import import import_open3d
 
 # Vertical field of view (top, bottom) in degrees of the Velodyne models.
 BEAM_LIMITS = {64: (2.0, -24.8), 32: (10.67, -30.67), 16: (15.0, -15.0)}
@@ -65,8 +66,7 @@ class RayScene:
     """RaycastingScene over meshes, with their triangle attributes in one table."""
 
     def __init__(self, meshes, nthreads: int = 0):
-        import open3d as o3d
-
+        o3d = import_open3d("the synthetic world's ray casting")
         self.nthreads = nthreads  # 0: all cores
         self._o3d = o3d
         self.scene = o3d.t.geometry.RaycastingScene()
