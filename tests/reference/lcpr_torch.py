@@ -30,11 +30,12 @@ class BatchNormLast(nn.BatchNorm1d):
 def farthest_point_sample(xyz, num_samples, start_index=0):
     """`[B, N, 3]` -> int64 `[B, S]`, the same rule as lcpr_jax.ops (first index wins ties)."""
     b, n, _ = xyz.shape
-    idx = torch.zeros(b, num_samples, dtype=torch.long)
-    min_dist = torch.full((b, n), float("inf"))
-    last = torch.full((b,), start_index, dtype=torch.long)
+    dev = xyz.device  # the reference also runs on a GPU (bench/device_check.py)
+    idx = torch.zeros(b, num_samples, dtype=torch.long, device=dev)
+    min_dist = torch.full((b, n), float("inf"), device=dev)
+    last = torch.full((b,), start_index, dtype=torch.long, device=dev)
     idx[:, 0] = last
-    rows = torch.arange(b)
+    rows = torch.arange(b, device=dev)
     for i in range(1, num_samples):
         d = xyz - xyz[rows, last][:, None, :]
         dist = (d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1]) + d[..., 2] * d[..., 2]
