@@ -348,6 +348,15 @@ def _eval_config() -> ml_collections.ConfigDict:
     e.batch_size = 16
     e.scan_context = True  # add the training-free Scan Context row
     e.tsne = False
+    # Loop closures for a pose graph (lcpr_jax/evaluation/verify.py, sequence.py): rows
+    # "+ verification" register each query's top verify_top_k candidates (0: off) and accept
+    # those whose ICP fitness is at least verify_fitness (KITTI 00 at a 0.6 m voxel: true
+    # pairs 0.59-0.86, other places 0.13-0.19); "+ sequence" averages distances over
+    # sequence_length frames (0 or 1: off).
+    e.verify_top_k = 3
+    e.verify_fitness = 0.4
+    e.verify_voxel = 0.6  # metres, the grid of the downsampled scans verification reads
+    e.sequence_length = 0
     return e
 
 
@@ -381,6 +390,7 @@ def get_config(variant: str = "") -> ml_collections.ConfigDict:
     config.eval = _eval_config()
     if size == "tiny":
         config.eval.sequences = ("01",)
+        config.eval.verify_top_k = 0  # tests and smoke runs: registration costs seconds
     for name in ablations:
         config.model.update(ABLATIONS[name])
     for name in baselines:

@@ -124,8 +124,10 @@ def pr_curve(top1_distance, top1_correct, has_positive):
     tp = np.cumsum(correct)
     fp = np.cumsum(~correct)
     accepted_positives = np.cumsum(positive)
-    # The last index of each distinct distance: everything up to it is accepted.
+    # The last index of each distinct distance: everything up to it is accepted. An infinite
+    # distance (a candidate that geometric verification rejected) is accepted at no threshold.
     last = np.flatnonzero(np.r_[dist[1:] != dist[:-1], True])
+    last = last[np.isfinite(dist[last])]
     tp, fp, accepted_positives = tp[last], fp[last], accepted_positives[last]
     fn = positive.sum() - accepted_positives
     precision = tp / np.maximum(tp + fp, 1)

@@ -46,6 +46,7 @@ def markdown_table(results: dict) -> str:
         methods, columns, lambda r: r["recall_at_100_precision"], "Recall at 100 % precision"
     )
     lines += [""] + _table(methods, columns, lambda r: r["recall_at"]["1"], "Recall@1")
+    lines += _pose_error_lines(methods, columns)
     counts = ", ".join(
         f"{c}: {r['num_queries']} queries, {r['num_revisits']} revisits"
         for c, r in next(iter(methods.values()), {}).items()
@@ -56,3 +57,37 @@ def markdown_table(results: dict) -> str:
     if counts:
         lines[-1] += f"; {counts}."
     return "\n".join(lines) + "\n"
+
+
+def _pose_error_lines(methods: dict, columns: list[str]) -> list[str]:
+    """Rows "+ verification": relative pose error of the accepted true loops and the time a
+    query spent verifying; nothing when no method has them."""
+    rows = []
+    for name, per_seq in methods.items():
+        for c in columns:
+            r = per_seq.get(c, {})
+            if "verify_ms" not in r:
+                continue
+            err, ms = r.get("pose_error") or {}, r["verify_ms"]
+            rows.append(
+                f"| {name} | {c} | {err.get('num_loops', '-')} | {_stat(err, 'translation_m')} m "
+                f"| {_stat(err, 'yaw_deg')} deg | {ms['registration']:.0f} + {ms['reading']:.1f} |"
+            )
+    if not rows:
+        return []
+    return [
+        "",
+        "**Accepted true loops: relative pose error (median / 95th percentile) and "
+        "verification ms a query (registration + reading)**",
+        "",
+        "| Method | Sequence | Loops | Translation | Yaw | ms |",
+        "|:---|:---|---:|---:|---:|---:|",
+        *rows,
+    ]
+
+
+def _stat(err: dict, key: str) -> str:
+    v = err.get(key, {})
+    if v.get("median") is None:
+        return "-"
+    return f"{v['median']:.2f} / {v['p95']:.2f}"

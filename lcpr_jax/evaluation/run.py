@@ -1,7 +1,8 @@
 """The evaluate run: every method on every evaluation sequence, then results.json, tables, plots.
 
 Rows: the full LCPR descriptor, each of its branches alone, the untrained network,
-Scan Context, and any extra trained runs (ablations, paper Tables IV and V).
+Scan Context, any extra trained runs (ablations, paper Tables IV and V), and the fused
+descriptor and Scan Context "+ verification" / "+ sequence" (evaluation/loop_rows.py).
 """
 
 from __future__ import annotations
@@ -266,6 +267,20 @@ def evaluate(
     if scan_context:
         _say("Scan Context", progress)
         scores[SCAN_CONTEXT] = _score_scan_context(caches, sets, protocol, e)
+    if e.get("verify_top_k", 0) > 0 or e.get("sequence_length", 0) > 1:
+        from lcpr_jax.evaluation.loop_rows import add_rows  # "+ verification", "+ sequence"
+
+        add_rows(
+            scores,
+            config,
+            caches,
+            sets,
+            protocol,
+            descs_primary,
+            primary,
+            scan_context,
+            progress and _is_main_process(),
+        )
 
     results = {
         "protocol": protocol,

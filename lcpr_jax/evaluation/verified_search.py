@@ -1,0 +1,152 @@
+"""Verified search: each query's top-k candidates registered (evaluation/verify.py), accepted
+ones reranked by fitness, and the relative pose error of the accepted true loops.
+
+The verified score of a query is 1 - fitness of its best accepted candidate; a query with no
+accepted candidate has distance inf and is a loop at no threshold, so the PR curve runs over
+what a pose-graph back end would receive.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from lcpr_jax.evaluation import verify
+from lcpr_jax.evaluation.metrics import PRResult
+from lcpr_jax.evaluation.search import Neighbours
+
+
+@dataclass
+class VerifiedResult(PRResult):
+    """A PRResult with the pose error of accepted true loops and the verification time.
+
+    pose_error: {"num_loops", "translation_m": {"median", "p95"}, "yaw_deg": {...}}, empty
+      when the data has no ground-truth poses.
+    verify_ms: mean milliseconds a query: {"registration", "reading"}.
+    """
+
+    pose_error: dict = field(default_factory=dict)
+    verify_ms: dict = field(default_factory=dict)
+
+    def to_dict(self, curves: bool = False) -> dict:
+        out = super().to_dict(curves)
+        out["pose_error"] = self.pose_error
+        out["verify_ms"] = self.verify_ms
+        return out
+
+    @classmethod
+    def extend(cls, base: PRResult, pose_error: dict, verify_ms: dict) -> VerifiedResult:
+        fields = {k: getattr(base, k) for k in base.__dataclass_fields__}
+        return cls(**fields, pose_error=pose_error, verify_ms=verify_ms)
+
+
+class ScanIndex:
+    """Rows of a concatenation of sequences -> their downsampled scans and poses.
+
+    parts: VerifyScans (data/verify_cache.py) of each sequence, in concatenation order.
+    """
+
+    def __init__(self, parts):
+        self.parts = list(parts)
+        sizes = [len(p) for p in self.parts]
+        self._starts = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+        self.poses = np.concatenate([p.poses for p in self.parts]) if self.parts else None
+
+    def __len__(self) -> int:
+        return int(self._starts[-1])
+
+    def scan(self, row: int) -> np.ndarray:
+        part = int(np.searchsorted(self._starts, row, side="right") - 1)
+        return self.parts[part].scan(int(row - self._starts[part]))
+
+
+@dataclass
+class Verified:
+    """verify_neighbours' answer for Q queries.
+
+    neighbours: the search reranked: accepted candidates by fitness first (distance
+      1 - fitness), then the others in their order (distance inf).
+    transforms: float64 `[Q, 4, 4]` T_match_query of the new top-1, NaN when not accepted.
+    fitness, inlier_rmse: float64 `[Q]` of the new top-1 (NaN when not registered).
+    information: float64 `[Q, 6, 6]` of the new top-1 (Open3D order).
+    """
+
+    neighbours: Neighbours
+    transforms: np.ndarray
+    fitness: np.ndarray
+    inlier_rmse: np.ndarray
+    information: np.ndarray
+    verify_ms: dict
+
+
+def verify_neighbours(
+    neighbours: Neighbours,
+    queries: ScanIndex,
+    database: ScanIndex,
+    top_k: int,
+    min_fitness: float,
+    voxel: float = verify.DEFAULT_VOXEL,
+) -> Verified:
+    """Registers each query to its first `top_k` candidates (see module docstring)."""
+    q_num, k_all = neighbours.indices.shape
+    idx = neighbours.indices.copy()
+    dist = np.full(idx.shape, np.inf)
+    transforms = np.full((q_num, 4, 4), np.nan)
+    fitness = np.full(q_num, np.nan)
+    rmse = np.full(q_num, np.nan)
+    info = np.full((q_num, 6, 6), np.nan)
+    read_s = reg_s = 0.0
+    for q in range(q_num):
+        cands = [int(c) for c in neighbours.indices[q, :top_k] if c >= 0]
+        if not cands or neighbours.db_sizes[q] == 0:
+            continue
+        t0 = time.perf_counter()
+        query = queries.scan(q)
+        scans = [database.scan(c) for c in cands]
+        t1 = time.perf_counter()
+        results = [verify.register(query, s, voxel=voxel) for s in scans]
+        reg_s += time.perf_counter() - t1
+        read_s += t1 - t0
+        # Stable: equal fitness keeps the descriptor's order.
+        order = sorted(range(len(cands)), key=lambda i: -results[i].fitness)
+        accepted = [i for i in order if results[i].fitness >= min_fitness]
+        rest = [i for i in range(len(cands)) if i not in accepted]
+        new = [cands[i] for i in accepted + rest]
+        idx[q, : len(new)] = new
+        dist[q, : len(accepted)] = [1.0 - results[i].fitness for i in accepted]
+        best = results[(accepted + rest)[0]]
+        fitness[q], rmse[q] = best.fitness, best.inlier_rmse
+        info[q] = best.information
+        if accepted:
+            transforms[q] = best.T_candidate_query
+    done = max(int(np.sum(np.isfinite(fitness))), 1)
+    timing = {"registration": 1e3 * reg_s / done, "reading": 1e3 * read_s / done}
+    return Verified(
+        Neighbours(idx, dist, neighbours.db_sizes), transforms, fitness, rmse, info, timing
+    )
+
+
+def pose_errors(verified: Verified, queries: ScanIndex, database: ScanIndex, correct) -> dict:
+    """Relative pose error of the accepted true loops (`correct`: bool `[Q]`, the new top-1
+    lies within d_pos) against the ground truth inv(P_match) @ P_query; {} without poses."""
+    if queries.poses is None or database.poses is None:
+        return {}
+    accepted = np.isfinite(verified.neighbours.distances[:, 0]) & np.asarray(correct, bool)
+    t_err, yaw_err = [], []
+    for q in np.flatnonzero(accepted):
+        match = int(verified.neighbours.indices[q, 0])
+        truth = np.linalg.inv(database.poses[match]) @ queries.poses[q]
+        if not np.isfinite(truth).all():
+            return {}
+        t, y = verify.pose_error(verified.transforms[q], truth)
+        t_err.append(t)
+        yaw_err.append(y)
+
+    def stats(values):
+        if not values:
+            return {"median": None, "p95": None}
+        return {"median": float(np.median(values)), "p95": float(np.percentile(values, 95))}
+
+    return {"num_loops": len(t_err), "translation_m": stats(t_err), "yaw_deg": stats(yaw_err)}
