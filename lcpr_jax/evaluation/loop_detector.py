@@ -12,6 +12,7 @@ from lcpr_jax.baselines.range_image import project
 from lcpr_jax.data.preprocess import model_inputs, resample_points, resize_image
 from lcpr_jax.data.range_cache import range_image_params
 from lcpr_jax.errors import DataError
+from lcpr_jax.evaluation.pose_graph import Loop
 
 # The resampling seed of every frame: the same scan always gives the same descriptor.
 RESAMPLE_SEED = 0
@@ -31,16 +32,38 @@ class LoopDetector:
     Example:
       detector = LoopDetector.from_checkpoint("runs/demo", threshold=0.6)
       for image, scan in frames:            # uint8 [h, w, 3] RGB, float [n, >=3] metres
-          match = detector.add(image, scan)
-          if match is not None:
-              print(len(detector) - 1, "closes a loop with", match.index, match.distance)
+          loop = detector.add(image, scan)
+          if loop is not None:
+              print(loop.query, "closes a loop with", loop.match, loop.distance)
 
     threshold None: every best match is returned (the caller thresholds `distance`).
+    verify_top_k > 0: the best verify_top_k candidates are registered to the frame's scan
+    (evaluation/verify.py) and the one of highest fitness at least `min_fitness` is returned
+    with `T_match_query`; the descriptor threshold is then not used (the fitness decides).
+    sequence_length L > 1: distances are means over L-frame diagonals (evaluation/sequence.py),
+    so `add` answers for frame len(self) - L, L - 1 frames late.
     """
 
-    def __init__(self, model, variables, data_config, threshold=None, min_gap: int = 50):
+    def __init__(
+        self,
+        model,
+        variables,
+        data_config,
+        threshold=None,
+        min_gap: int = 50,
+        verify_top_k: int = 0,
+        min_fitness: float | None = None,
+        sequence_length: int = 0,
+        voxel: float | None = None,
+    ):
+        from lcpr_jax.evaluation import verify
         from lcpr_jax.evaluation.embed import make_forward
 
+        self.verify_top_k = int(verify_top_k)
+        self.min_fitness = verify.DEFAULT_FITNESS if min_fitness is None else float(min_fitness)
+        self.voxel = verify.DEFAULT_VOXEL if voxel is None else float(voxel)
+        self.sequence_length = max(int(sequence_length), 1)
+        self._scans = []  # downsampled scans with normals, when verifying
         self.data_config = data_config
         self._range_params = range_image_params(data_config)  # None: the model takes none
         self.threshold = None if threshold is None else float(threshold)
@@ -52,14 +75,18 @@ class LoopDetector:
         self._count = 0
 
     @classmethod
-    def from_variables(cls, config, variables, threshold=None, min_gap: int = 50):
-        """A detector for `config` (model + data sections) and already loaded variables."""
+    def from_variables(cls, config, variables, threshold=None, min_gap: int = 50, **options):
+        """A detector for `config` (model + data sections) and already loaded variables;
+        `options`: verify_top_k, min_fitness, sequence_length, voxel (see the class)."""
         from lcpr_jax.models import build_model
 
-        return cls(build_model(config.model), variables, config.data, threshold, min_gap)
+        model = build_model(config.model)
+        return cls(model, variables, config.data, threshold, min_gap, **options)
 
     @classmethod
-    def from_checkpoint(cls, workdir, which: str = "best", threshold=None, min_gap: int = 50):
+    def from_checkpoint(
+        cls, workdir, which: str = "best", threshold=None, min_gap: int = 50, **options
+    ):
         """Loads `workdir`'s checkpoint (contract: train.checkpoints.load_variables).
 
         threshold None: the max-F1 threshold that `evaluate.py` wrote to
@@ -70,7 +97,7 @@ class LoopDetector:
         config, variables = load_variables(workdir, which)
         if threshold is None:
             threshold = saved_threshold(workdir)
-        return cls.from_variables(config, variables, threshold, min_gap)
+        return cls.from_variables(config, variables, threshold, min_gap, **options)
 
     def __len__(self) -> int:
         return self._count
@@ -136,10 +163,22 @@ class LoopDetector:
             return None
         return Match(best, dist)
 
-    def add_descriptor(self, descriptor) -> Match | None:
-        """Adds a precomputed descriptor as the next frame and returns its match."""
+    def add_descriptor(self, descriptor, scan=None) -> Loop | None:
+        """Adds a precomputed descriptor (and, when verifying, the frame's `[n, >=3]` scan)
+        as the next frame and returns its loop (see the class for sequence_length)."""
+        from lcpr_jax.evaluation.online_loops import closure
+
         q = np.asarray(descriptor, np.float32).reshape(-1)
-        match = self.search(q)
+        if self.verify_top_k > 0:
+            if scan is None:
+                raise DataError("loop detector: verify_top_k > 0 needs each frame's scan")
+            from lcpr_jax.data.verify_cache import downsample_with_normals
+
+            self._scans.append(downsample_with_normals(np.asarray(scan), self.voxel))
+        self._append(q)
+        return closure(self)
+
+    def _append(self, q: np.ndarray) -> None:
         if self._count == len(self._db):
             # Amortised growth: doubling keeps adds O(1) on average.
             grown = np.zeros((max(1024, 2 * len(self._db)), len(q)), np.float32)
@@ -151,17 +190,17 @@ class LoopDetector:
         self._db[self._count] = q
         self._sq_norms[self._count] = np.einsum("d,d->", q, q)
         self._count += 1
-        return match
 
-    def add(self, image, scan) -> Match | None:
-        """Describes the frame, returns the best frame at least `min_gap` earlier
-        (when within the threshold), then adds the frame to the database.
+    def add(self, image, scan) -> Loop | None:
+        """Describes the frame, adds it to the database and returns the Loop of the newest
+        frame with a full window (this one when sequence_length <= 1): the best frame at
+        least `min_gap` earlier, when within the threshold or accepted by verification.
 
         Args:
           image: uint8 `[h, w, 3]` RGB, any size (resized to data.image_size).
           scan: `[n, >=3]` x, y, z (then any extra columns) in metres, sensor frame.
         """
-        return self.add_descriptor(self.describe(image, scan))
+        return self.add_descriptor(self.describe(image, scan), scan)
 
 
 def saved_threshold(workdir) -> float | None:

@@ -1,0 +1,119 @@
+"""Every verified loop closure of a sequence as a pose-graph edge file.
+
+  python -m lcpr_jax.evaluation.loops --workdir DIR --sequence 02 --out loops.g2o
+  python -m lcpr_jax.evaluation.loops --workdir DIR --sequence 02 --out loops.csv --format csv
+
+The run's checkpoint describes every cached frame; each frame's top candidates at least
+eval.min_gap frames older (sequence means when eval.sequence_length > 1) are registered to it
+and the best one passing eval.verify_fitness becomes an edge match -> query (what
+LoopDetector.add returns, frame by frame, on the same inputs).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+import numpy as np
+
+from lcpr_jax.errors import LcprError
+from lcpr_jax.evaluation import pose_graph, sequence, verify
+from lcpr_jax.evaluation.pose_graph import Loop
+from lcpr_jax.evaluation.search import loop_top_k
+from lcpr_jax.evaluation.verified_search import ScanIndex, verify_neighbours
+
+NUM_CANDIDATES = 10
+
+
+def settings(eval_config) -> dict:
+    """Verification settings of an eval section, with the defaults for older configs."""
+    e = eval_config
+    return {
+        "top_k": max(int(e.get("verify_top_k", 3)), 1),
+        "min_fitness": float(e.get("verify_fitness", verify.DEFAULT_FITNESS)),
+        "voxel": float(e.get("verify_voxel", verify.DEFAULT_VOXEL)),
+        "sequence_length": int(e.get("sequence_length", 0)),
+        "min_gap": int(e.get("min_gap", 50)),
+    }
+
+
+def loops_from_descriptors(descriptors, scans, options: dict) -> list[Loop]:
+    """Accepted loops of one sequence.
+
+    Args:
+      descriptors: float `[N, D]` in time order.
+      scans: VerifyScans of the sequence (data/verify_cache.py).
+      options: as `settings` returns.
+    """
+    descs = np.asarray(descriptors)
+    k = max(NUM_CANDIDATES, options["top_k"])
+    if options["sequence_length"] > 1:
+        dist = sequence.diagonal_mean(
+            sequence.descriptor_matrix(descs, descs), options["sequence_length"]
+        )
+        nb = sequence.matrix_neighbours(dist, k, options["min_gap"])
+    else:
+        nb = loop_top_k(descs, k, options["min_gap"])
+    index = ScanIndex([scans])
+    out = verify_neighbours(
+        nb, index, index, options["top_k"], options["min_fitness"], options["voxel"]
+    )
+    loops = []
+    for q in np.flatnonzero(np.isfinite(out.neighbours.distances[:, 0])):
+        match = int(out.neighbours.indices[q, 0])
+        desc_dist = float(nb.distances[q][nb.indices[q] == match][0])
+        loops.append(
+            Loop(
+                int(q),
+                match,
+                desc_dist,
+                float(out.fitness[q]),
+                out.transforms[q],
+                out.information[q],
+            )
+        )
+    return loops
+
+
+def find_loops(workdir, sequence_name: str, checkpoint: str = "best", progress: bool = True):
+    """(loops, config) of `sequence_name` with `workdir`'s checkpoint and eval settings."""
+    from lcpr_jax.data.pipeline import ensure_caches
+    from lcpr_jax.data.verify_cache import open_verify_scans
+    from lcpr_jax.evaluation.embed import embed_sequence
+    from lcpr_jax.models import build_model
+    from lcpr_jax.train.checkpoints import load_variables
+
+    config, variables = load_variables(workdir, checkpoint)
+    options = settings(config.eval)
+    (cache,) = ensure_caches(config.data, [sequence_name], progress)
+    scans = open_verify_scans(config.data, {sequence_name: cache}, options["voxel"], progress)
+    model = build_model(config.model)
+    descs = embed_sequence(model, variables, cache, config.data, config.eval.batch_size, progress)
+    return loops_from_descriptors(descs, scans[sequence_name], options), config
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m lcpr_jax.evaluation.loops",
+        description="Write every verified loop closure of a sequence as pose-graph edges.",
+    )
+    parser.add_argument("--workdir", required=True, help="training workdir (checkpoint, config)")
+    parser.add_argument("--sequence", required=True, help="sequence to search, e.g. 02")
+    parser.add_argument("--out", required=True, help="output file, e.g. loops.g2o")
+    parser.add_argument("--format", choices=("g2o", "csv"), default="g2o")
+    parser.add_argument("--checkpoint", default="best", help="best | latest | step folder")
+    parser.add_argument("--quiet", action="store_true", help="no progress output")
+    args = parser.parse_args(argv)
+    try:
+        loops, _ = find_loops(args.workdir, args.sequence, args.checkpoint, not args.quiet)
+        write = pose_graph.write_csv if args.format == "csv" else pose_graph.write_g2o
+        path = write(loops, args.out)
+    except LcprError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 1
+    print(f"{args.sequence}: {len(loops)} loops written to {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
