@@ -280,6 +280,14 @@ def main(argv=None) -> int:
         help="also store the full scans' range images (overlap_transformer; fov 3 to -25 deg, "
         "50 m, as OverlapNet), e.g. 64 900",
     )
+    parser.add_argument(
+        "--verify-voxel",
+        type=float,
+        default=0.0,
+        metavar="M",
+        help="also store voxel-downsampled full scans for geometric verification of loops "
+        "(evaluate's eval.verify_voxel, 0.6 by default); 0: not now (evaluation makes them)",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     out = args.out or str(Path(args.root) / "cache")
@@ -305,6 +313,10 @@ def main(argv=None) -> int:
                 h, w = args.range_image
                 params = dict(height=h, width=w, fov_up=3.0, fov_down=-25.0, max_range=50.0)
                 ensure_range_images(cache, seq, params, progress=not args.quiet)
+            if args.verify_voxel > 0:
+                from lcpr_jax.data.verify_cache import ensure_verify_scans
+
+                ensure_verify_scans(cache, seq, args.verify_voxel, progress=not args.quiet)
             print(f"{name}: {len(cache)} frames in {cache.path}")
     except LcprError as err:
         print(f"error: {err}", file=sys.stderr)
