@@ -350,11 +350,12 @@ def _eval_config() -> ml_collections.ConfigDict:
     e.tsne = False
     # Loop closures for a pose graph (lcpr_jax/evaluation/verify.py, sequence.py): rows
     # "+ verification" register each query's top verify_top_k candidates (0: off) and accept
-    # those whose ICP fitness is at least verify_fitness (KITTI 00 at a 0.6 m voxel: true
-    # pairs 0.59-0.86, other places 0.13-0.19); "+ sequence" averages distances over
-    # sequence_length frames (0 or 1: off).
+    # those whose ICP fitness (share of wall/pole points matched) is at least verify_fitness
+    # (0.6 m voxel: true pairs 0.64-0.78 on KITTI 00, 0.69-0.77 in the synthetic town; other
+    # places 0.02-0.13); "+ sequence" averages distances over sequence_length frames (0 or
+    # 1: off).
     e.verify_top_k = 3
-    e.verify_fitness = 0.4
+    e.verify_fitness = 0.3
     e.verify_voxel = 0.6  # metres, the grid of the downsampled scans verification reads
     e.sequence_length = 0
     return e

@@ -1,11 +1,13 @@
 """Geometric verification of one loop candidate: register the query scan to the candidate's.
 
 Coarse: the yaw of Scan Context's best column shift (the descriptor's own alignment, no
-features to compute). Fine: two rounds of point-to-plane ICP (Open3D) on voxel-downsampled
-scans, a wide correspondence distance that pulls in lane offsets of a few metres, then a
-tight one. The fitness is the share of query points within `fitness_distance` of the
-candidate's after alignment; a wrong place keeps ground and a few walls only (KITTI 00:
-0.13-0.19 against 0.59-0.86 for true pairs, see tests/evaluation/test_verify.py).
+features to compute). Fine: point-to-plane ICP (Open3D), first on a grid twice as coarse
+with a wide correspondence distance that pulls in lane offsets of a few metres, then on the
+voxel-downsampled scans with a tight one. The fitness counts structure only: the share of
+the query's non-horizontal points (walls, poles, trees; normal |z| < 0.8) within
+`fitness_distance` of the candidate after alignment, because ground matches ground at any
+wrong place (the synthetic town: all points 0.42-0.64 on true pairs, 0.14-0.46 on wrong
+ones; structure 0.69-0.77 against 0.02-0.13).
 Open3D is imported inside the functions: the network and training run without it.
 """
 
@@ -17,15 +19,17 @@ import numpy as np
 
 from lcpr_jax.baselines import scan_context as sc
 
-# Accept a candidate when at least this share of query points lies within
-# FITNESS_DISTANCE of the candidate scan after ICP. Measured on KITTI 00 at a 0.6 m voxel:
-# true pairs 0.59-0.73, places 13 m and more apart 0.13-0.19; 0.4 sits between them.
-DEFAULT_FITNESS = 0.4
+# Accept a candidate when at least this share of the query's structure points lies within
+# FITNESS_DISTANCE of the candidate scan after ICP. Measured at a 0.6 m voxel: synthetic town
+# true pairs 0.69-0.77, places > 20 m apart 0.02-0.13; KITTI 00 (tests/evaluation/test_verify.py)
+# in the same ranges. 0.3 leaves a margin on both sides.
+DEFAULT_FITNESS = 0.3
 DEFAULT_VOXEL = 0.6  # metres, the verification cache's grid
 FITNESS_DISTANCE = 0.3  # metres
 COARSE_DISTANCE = 2.0  # metres: first ICP round (lane offsets, the 6-degree yaw steps)
 FINE_DISTANCE = 0.6  # metres: second round
-ICP_ITERATIONS = 15
+ICP_ITERATIONS = 10
+HORIZONTAL_NORMAL_Z = 0.8  # |normal z| above this: ground or roof, left out of the fitness
 
 
 @dataclass(frozen=True)
@@ -33,7 +37,8 @@ class Registration:
     """Result of registering a query scan to a candidate scan.
 
     T_candidate_query: float64 `[4, 4]`, maps query-frame points into the candidate frame.
-    fitness: share of query points with a candidate point within FITNESS_DISTANCE.
+    fitness: share of the query's structure points (normal |z| <= HORIZONTAL_NORMAL_Z; all
+      points when the query has no normals) with a candidate point within FITNESS_DISTANCE.
     inlier_rmse: metres, over those points.
     information: float64 `[6, 6]` (Open3D order: rotation x, y, z then translation x, y, z),
       from the inlier correspondences; what a pose-graph edge weighs the loop with.
@@ -94,14 +99,22 @@ def register(
     reg = o3d.pipelines.registration
     if init is None:
         init = yaw_matrix(initial_yaw(np.asarray(query)[:, :3], np.asarray(candidate)[:, :3]))
+    query = np.asarray(query)
     src = _cloud(query, False, voxel)
     tgt = _cloud(candidate, True, voxel)
     plane = reg.TransformationEstimationPointToPlane()
     stop = reg.ICPConvergenceCriteria(max_iteration=int(iterations))
+    # The coarse round on a grid twice as coarse: a quarter of the points, same basin.
+    coarse_src, coarse_tgt = src.voxel_down_sample(2 * voxel), tgt.voxel_down_sample(2 * voxel)
     T = np.asarray(init, np.float64)
-    for distance in (COARSE_DISTANCE, FINE_DISTANCE):
-        T = reg.registration_icp(src, tgt, distance, T, plane, stop).transformation
-    result = reg.evaluate_registration(src, tgt, fitness_distance, T)
+    T = reg.registration_icp(coarse_src, coarse_tgt, COARSE_DISTANCE, T, plane, stop).transformation
+    T = reg.registration_icp(src, tgt, FINE_DISTANCE, T, plane, stop).transformation
+    if query.shape[1] >= 6:
+        structure = query[np.abs(query[:, 5]) <= HORIZONTAL_NORMAL_Z]
+        scored = _cloud(structure, False, voxel) if len(structure) else src
+    else:
+        scored = src
+    result = reg.evaluate_registration(scored, tgt, fitness_distance, T)
     info = reg.get_information_matrix_from_point_clouds(src, tgt, fitness_distance, T)
     return Registration(
         T_candidate_query=np.array(T, np.float64),

@@ -67,8 +67,8 @@ def test_real_kitti_pair_frames_0_and_1(shared_data):
     cand, query = (downsample_with_normals(s, verify.DEFAULT_VOXEL) for s in scans)
     result = verify.register(query, cand)
     t_err, yaw_err = verify.pose_error(result.T_candidate_query, truth)
-    # Measured 0.18 m and 0.06 deg: the ground truth at the very start of 00 and the
-    # unsynchronised sweep; frames 94/95 and 198/199 of the samples agree to 2 cm.
+    # Measured 0.18 m and 0.06 deg, fitness 0.72: the ground truth at the very start of 00
+    # and the sweep; frames 94/95 and 198/199 of the samples agree to 2 cm (fitness 0.73-0.78).
     assert t_err < 0.3 and yaw_err < 1.0, (t_err, yaw_err)
     assert result.fitness > verify.DEFAULT_FITNESS
     # A place 100 m away (frame 198) is rejected.
