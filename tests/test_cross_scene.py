@@ -157,3 +157,12 @@ def test_cross_scene_command_at_tiny_size(tmp_path):
     assert bench["methods"]["LCPR"]["waterway"]["num_revisits"] > 0
     assert (workdir / "benchmark.md").read_text() in proc.stdout
     assert "waterway R@100%P" in bench["table"]
+
+
+def test_verification_and_sequence_rows_are_not_counted_as_shortfalls():
+    bench = bt.merge(_columns(), _fake_results())
+    better = {**bench["methods"]["LCPR"]["same"], "max_f1": 0.99}
+    bench["methods"]["+ verification"] = {"same": better}
+    bench["methods"]["Scan Context + sequence"] = {"same": better}
+    assert not any(line.startswith("same:") for line in bt.shortfalls(bench))
+    assert "| + verification | **0.990** |" in bt.markdown(bench)

@@ -84,7 +84,8 @@ def shortfalls(bench: dict) -> list[str]:
         ours = methods.get(PRIMARY, {}).get(col)
         if ours is None:
             continue
-        for row in (r for r in methods if r != PRIMARY):
+        # "+ verification" / "+ sequence" rows post-process a search, they are not rivals.
+        for row in (r for r in methods if r != PRIMARY and "+ " not in r):
             other = methods.get(row, {}).get(col)
             if other is not None and other["max_f1"] >= ours["max_f1"]:
                 out.append(
