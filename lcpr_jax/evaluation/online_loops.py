@@ -40,7 +40,10 @@ def closure(detector) -> Loop | None:
     best = None
     for cand in np.argsort(scores, kind="stable")[: detector.verify_top_k]:
         result = verify.register(
-            detector._scans[query], detector._scans[int(cand)], voxel=detector.voxel
+            detector._scans[query],
+            detector._scans[int(cand)],
+            voxel=detector.voxel,
+            min_fitness=detector.min_fitness,
         )
         if result.fitness >= detector.min_fitness and (
             best is None or result.fitness > best[1].fitness

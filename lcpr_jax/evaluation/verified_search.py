@@ -106,7 +106,7 @@ def verify_neighbours(
         query = queries.scan(q)
         scans = [database.scan(c) for c in cands]
         t1 = time.perf_counter()
-        results = [verify.register(query, s, voxel=voxel) for s in scans]
+        results = [verify.register(query, s, voxel=voxel, min_fitness=min_fitness) for s in scans]
         reg_s += time.perf_counter() - t1
         read_s += t1 - t0
         # Stable: equal fitness keeps the descriptor's order.

@@ -79,6 +79,16 @@ def _cloud(points, with_normals: bool, voxel: float):
     return cloud
 
 
+def _structure(cloud):
+    """The points of `cloud` (with normals) that are not horizontal: what the fitness counts."""
+    normals = np.asarray(cloud.normals)
+    if not len(normals):
+        return cloud
+    length = np.maximum(np.linalg.norm(normals, axis=1), 1e-12)  # averaged by voxel grids
+    keep = np.flatnonzero(np.abs(normals[:, 2]) <= HORIZONTAL_NORMAL_Z * length)
+    return cloud.select_by_index(keep) if len(keep) else cloud
+
+
 def register(
     query,
     candidate,
@@ -86,6 +96,7 @@ def register(
     voxel: float = DEFAULT_VOXEL,
     fitness_distance: float = FITNESS_DISTANCE,
     iterations: int = ICP_ITERATIONS,
+    min_fitness: float | None = None,
 ) -> Registration:
     """Registers `query` to `candidate`.
 
@@ -93,14 +104,20 @@ def register(
       query, candidate: `[n, 3]` x, y, z or `[n, 6]` with normals (data/verify_cache.py
         stores them so), metres, sensor frame, already voxel-downsampled at `voxel`.
       init: `[4, 4]` initial T_candidate_query; default the Scan Context yaw.
+      min_fitness: when set, a candidate whose structure fitness after the coarse round
+        (within one coarse voxel, looser than the final test: true pairs score 0.77-0.88
+        there, wrong ones 0.03-0.20 in the synthetic town) is already below it is returned
+        without the fine round, with that fitness; and the information matrix (NaN) is
+        computed only for accepted candidates. Most candidates are wrong, so this is what
+        keeps verification fast.
     """
     import open3d as o3d
 
     reg = o3d.pipelines.registration
-    if init is None:
-        init = yaw_matrix(initial_yaw(np.asarray(query)[:, :3], np.asarray(candidate)[:, :3]))
     query = np.asarray(query)
-    src = _cloud(query, False, voxel)
+    if init is None:
+        init = yaw_matrix(initial_yaw(query[:, :3], np.asarray(candidate)[:, :3]))
+    src = _cloud(query, query.shape[1] >= 6, voxel)
     tgt = _cloud(candidate, True, voxel)
     plane = reg.TransformationEstimationPointToPlane()
     stop = reg.ICPConvergenceCriteria(max_iteration=int(iterations))
@@ -108,19 +125,22 @@ def register(
     coarse_src, coarse_tgt = src.voxel_down_sample(2 * voxel), tgt.voxel_down_sample(2 * voxel)
     T = np.asarray(init, np.float64)
     T = reg.registration_icp(coarse_src, coarse_tgt, COARSE_DISTANCE, T, plane, stop).transformation
+    no_info = np.full((6, 6), np.nan)
+    if min_fitness is not None:
+        coarse = reg.evaluate_registration(_structure(coarse_src), coarse_tgt, 2 * voxel, T)
+        if coarse.fitness < min_fitness:
+            return Registration(np.array(T), float(coarse.fitness), float("nan"), no_info)
     T = reg.registration_icp(src, tgt, FINE_DISTANCE, T, plane, stop).transformation
-    if query.shape[1] >= 6:
-        structure = query[np.abs(query[:, 5]) <= HORIZONTAL_NORMAL_Z]
-        scored = _cloud(structure, False, voxel) if len(structure) else src
+    result = reg.evaluate_registration(_structure(src), tgt, fitness_distance, T)
+    if min_fitness is None or result.fitness >= min_fitness:
+        info = np.array(reg.get_information_matrix_from_point_clouds(src, tgt, fitness_distance, T))
     else:
-        scored = src
-    result = reg.evaluate_registration(scored, tgt, fitness_distance, T)
-    info = reg.get_information_matrix_from_point_clouds(src, tgt, fitness_distance, T)
+        info = no_info
     return Registration(
         T_candidate_query=np.array(T, np.float64),
         fitness=float(result.fitness),
         inlier_rmse=float(result.inlier_rmse),
-        information=np.array(info, np.float64),
+        information=info,
     )
 
 

@@ -77,3 +77,17 @@ def test_real_kitti_pair_frames_0_and_1(shared_data):
         verify.DEFAULT_VOXEL,
     )
     assert verify.register(far, cand).fitness < verify.DEFAULT_FITNESS
+
+
+def test_early_rejection_keeps_true_pairs_and_skips_the_rest():
+    world = street_scene(0)
+    T_query = _pose(1.0, 0.5, 10.0)
+    cand = downsample_with_normals(seen_from(world, np.eye(4), 1), verify.DEFAULT_VOXEL)
+    query = downsample_with_normals(seen_from(world, T_query, 2), verify.DEFAULT_VOXEL)
+    other = downsample_with_normals(seen_from(street_scene(7), np.eye(4), 3), verify.DEFAULT_VOXEL)
+    full = verify.register(query, cand)
+    fast = verify.register(query, cand, min_fitness=verify.DEFAULT_FITNESS)
+    np.testing.assert_allclose(fast.T_candidate_query, full.T_candidate_query, atol=1e-9)
+    assert fast.fitness == full.fitness and np.isfinite(fast.information).all()
+    wrong = verify.register(query, other, min_fitness=verify.DEFAULT_FITNESS)
+    assert wrong.fitness < verify.DEFAULT_FITNESS and np.isnan(wrong.information).all()
