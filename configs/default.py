@@ -351,9 +351,9 @@ def _eval_config() -> ml_collections.ConfigDict:
     # Loop closures for a pose graph (lcpr_jax/evaluation/verify.py, sequence.py): rows
     # "+ verification" register each query's top verify_top_k candidates (0: off) and accept
     # those whose ICP fitness (share of wall/pole points matched) is at least verify_fitness
-    # (0.6 m voxel: true pairs 0.64-0.78 on KITTI 00, 0.69-0.77 in the synthetic town; other
-    # places 0.02-0.13); "+ sequence" averages distances over sequence_length frames (0 or
-    # 1: off).
+    # (0.6 m voxel: true pairs under a metre apart 0.64-0.78 on KITTI 00, about 0.7 in the
+    # synthetic town, 4-5 m apart down to 0.31; other places mostly 0.02-0.2); "+ sequence"
+    # averages distances over sequence_length frames (0 or 1: off).
     e.verify_top_k = 3
     e.verify_fitness = 0.3
     e.verify_voxel = 0.6  # metres, the grid of the downsampled scans verification reads

@@ -20,9 +20,9 @@ import numpy as np
 from lcpr_jax.baselines import scan_context as sc
 
 # Accept a candidate when at least this share of the query's structure points lies within
-# FITNESS_DISTANCE of the candidate scan after ICP. Measured at a 0.6 m voxel: synthetic town
-# true pairs 0.69-0.77, places > 20 m apart 0.02-0.13; KITTI 00 (tests/evaluation/test_verify.py)
-# in the same ranges. 0.3 leaves a margin on both sides.
+# FITNESS_DISTANCE of the candidate scan after ICP. Measured at a 0.6 m voxel: true pairs
+# under a metre apart 0.64-0.78 (KITTI 00) and ~0.7 (synthetic town), 4-5 m apart down to
+# 0.31; places > 20 m apart mostly 0.02-0.2 (one look-alike of the demo town at 0.34).
 DEFAULT_FITNESS = 0.3
 DEFAULT_VOXEL = 0.6  # metres, the verification cache's grid
 FITNESS_DISTANCE = 0.3  # metres
