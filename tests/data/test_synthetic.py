@@ -121,10 +121,10 @@ def test_reads_back_with_the_kitti_reader(urban):
     sequence = read_kitti_sequence(urban, "00")
     assert len(sequence) == 3
     route = plan_route("urban-loop", 0, 3)
-    travelled = np.linalg.norm(np.diff(sequence.positions[:, :2], axis=0), axis=1)
-    np.testing.assert_allclose(
-        travelled, np.linalg.norm(np.diff(route.positions, axis=0), axis=1), atol=1e-4
-    )
+    # 3-D steps: the rig drives over hills, so the first pose is tilted.
+    travelled = np.linalg.norm(np.diff(sequence.positions, axis=0), axis=1)
+    expected = np.diff(lidar_poses(route)[:, :3, 3], axis=0)
+    np.testing.assert_allclose(travelled, np.linalg.norm(expected, axis=1), atol=1e-4)
 
 
 def _files(root: Path) -> dict[str, bytes]:
@@ -173,11 +173,12 @@ def test_routes_revisit_within_5m_after_50_frames(preset):
         yaw = route.yaw[route.pass_index == 0][nearest]
         left = np.stack([-np.sin(yaw), np.cos(yaw)], axis=1)
         side = np.einsum("nd,nd->n", second - first[nearest], left)
-        assert np.median(side) == pytest.approx(3.5, abs=0.5)
+        # (Each pass also wanders up to 1.5 m within its lane, so the median moves a little.)
+        assert np.median(side) == pytest.approx(3.5, abs=1.0)
     if preset == "urban-offset":
         first, second = pos[route.pass_index == 0], pos[route.pass_index == 1]
         gap = np.linalg.norm(second[:, None] - first[None], axis=-1).min(axis=1)
-        assert np.median(gap) == pytest.approx(3.5, abs=0.5)  # the other lane
+        assert np.median(gap) == pytest.approx(3.5, abs=1.0)  # the other lane, wandering
 
 
 def test_seasons_share_the_town_but_not_the_foliage():

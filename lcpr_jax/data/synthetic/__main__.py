@@ -37,7 +37,17 @@ def main(argv=None) -> int:
         "--beams", type=int, default=64, choices=(16, 32, 64), help="LiDAR rings (64)"
     )
     parser.add_argument(
-        "--azimuth-steps", type=int, default=1024, help="LiDAR columns over 360 degrees (1024)"
+        "--azimuth-steps",
+        type=int,
+        default=None,
+        help="LiDAR columns over 360 degrees (2048 with --sensor real, 1024 with ideal)",
+    )
+    parser.add_argument(
+        "--sensor",
+        default="real",
+        choices=("real", "ideal"),
+        help="real: HDL-64E beams, noise, drop, intensity, sweep motion and a real camera's "
+        "exposure, noise and blur (default); ideal: exact geometry, clean images",
     )
     parser.add_argument(
         "--image-size",
@@ -76,6 +86,7 @@ def main(argv=None) -> int:
                 args.route,
                 beams=args.beams,
                 azimuth_steps=args.azimuth_steps,
+                sensor=args.sensor,
                 image_size=image_size,
                 progress=not args.no_progress,
             )

@@ -12,9 +12,13 @@ import numpy as np
 
 from lcpr_jax.data.synthetic import routes, writer
 from lcpr_jax.data.synthetic.calib import LIDAR_HEIGHT, cam2_in_velo
+from lcpr_jax.data.synthetic.camera_effects import pass_look
+from lcpr_jax.data.synthetic.lidar import SWEEP_SECONDS
 from lcpr_jax.data.synthetic.presets import CONDITIONS, get_preset
 from lcpr_jax.data.synthetic.scene import build_world
 from lcpr_jax.data.synthetic.sensors import Camera, LidarSpec, RayScene, scan
+from lcpr_jax.data.synthetic.terrain import Terrain, street_profile
+from lcpr_jax.data.synthetic.terrain import pose_tilt as tilt
 from lcpr_jax.errors import ConfigError, DataError
 
 IMAGE_SIZE = (188, 620)  # (H, W): half the KITTI size, same aspect
@@ -26,8 +30,12 @@ MIN_CANAL_LOOP = 400.0  # metres
 def plan_route(preset_name: str, seed: int, num_frames: int, route_file=None) -> routes.Route:
     """Where each frame is taken, without rendering anything (cheap; used by tests too)."""
     preset = get_preset(preset_name)
+    # Canals stay level (water); towns get hills.
+    hills = Terrain(seed, amplitude=0.0 if preset.world == "waterway" else 2.2)
     if route_file is not None:
-        return routes.route_from_poses(routes.read_kitti_poses(route_file), num_frames)
+        route = routes.route_from_poses(routes.read_kitti_poses(route_file), num_frames)
+        route.terrain = hills
+        return route
     per_pass = -(-num_frames // len(preset.passes))
     length = per_pass * routes.TARGET_SPACING
     if preset.world == "waterway":
@@ -35,17 +43,49 @@ def plan_route(preset_name: str, seed: int, num_frames: int, route_file=None) ->
         centre = routes.canal_loop(seed, max(length, MIN_CANAL_LOOP))
     else:
         centre = routes.grid_loop(seed, length)
-    return routes.drive(centre, preset.passes, num_frames)
+    route = routes.drive(centre, preset.passes, num_frames, seed=seed)
+    route.terrain = hills
+    return route
 
 
 def lidar_poses(route: routes.Route) -> np.ndarray:
-    """LiDAR-to-world poses [N, 4, 4] of the route's frames, on flat ground."""
-    c, s = np.cos(route.yaw), np.sin(route.yaw)
-    poses = np.tile(np.eye(4), (len(route.yaw), 1, 1))
-    poses[:, 0, 0], poses[:, 0, 1], poses[:, 1, 0], poses[:, 1, 1] = c, -s, s, c
+    """LiDAR-to-world poses [N, 4, 4] of the route's frames: LIDAR_HEIGHT above the ground
+    of `route.terrain` (hills and the street's camber), pitched and rolled with it and with
+    the car's suspension; flat and level when the route has no terrain."""
+    n = len(route.yaw)
+    pitch, roll, ground = np.zeros(n), np.zeros(n), np.zeros(n)
+    if route.terrain is not None:
+        lateral = route.lateral if route.lateral is not None else np.zeros(n)
+        rng = np.random.default_rng([route.terrain.seed, 707])
+        pitch, roll = tilt(route.terrain, route.positions, route.yaw, lateral, rng)
+        ground = route.terrain.height(route.positions) + street_profile(np.abs(lateral))
+    cy, sy = np.cos(route.yaw), np.sin(route.yaw)
+    cp, sp = np.cos(pitch), np.sin(pitch)
+    cr, sr = np.cos(roll), np.sin(roll)
+    poses = np.tile(np.eye(4), (n, 1, 1))
+    # R = Rz(yaw) @ Ry(pitch) @ Rx(roll)
+    poses[:, 0, :3] = np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], 1)
+    poses[:, 1, :3] = np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], 1)
+    poses[:, 2, :3] = np.stack([-sp, cp * sr, cp * cr], 1)
     poses[:, :2, 3] = route.positions
-    poses[:, 2, 3] = LIDAR_HEIGHT
+    poses[:, 2, 3] = ground + LIDAR_HEIGHT
     return poses
+
+
+def sweep_motion(route: routes.Route, speed: float) -> np.ndarray:
+    """Per frame [N, 4]: the sensor's translation (x, y, z in its own frame) and yaw change
+    over one 100 ms sweep, driving at `speed` m/s scaled by the frame's own spacing."""
+    n = len(route.yaw)
+    out = np.zeros((n, 4))
+    if n < 2:
+        out[:, 0] = speed * SWEEP_SECONDS
+        return out
+    step = np.linalg.norm(np.gradient(route.positions, axis=0), axis=1)
+    v = speed * step / max(route.spacing, 1e-6)
+    out[:, 0] = v * SWEEP_SECONDS
+    dyaw = np.angle(np.exp(1j * np.gradient(np.unwrap(route.yaw))))
+    out[:, 3] = dyaw / np.maximum(step, 1e-6) * v * SWEEP_SECONDS
+    return out
 
 
 def _check_folder(paths) -> None:
@@ -77,8 +117,9 @@ def generate(
     route_file: str | os.PathLike | None = None,
     *,
     beams: int = 64,
-    azimuth_steps: int = 1024,
+    azimuth_steps: int | None = None,
     image_size=IMAGE_SIZE,
+    sensor: str = "real",
     progress: bool = True,
     contact_sheet: bool = True,
     workers: int | None = None,
@@ -94,6 +135,9 @@ def generate(
     `preset`: a name in presets.PRESETS; `seed`: the world (same seed, same town);
     `route_file`: a KITTI pose file to follow instead of the preset's loop (frames at least
     1 m apart, at most `num_frames`; the preset then only chooses the world and light).
+    `sensor` "real" (default) scans and images as a real HDL-64E and colour camera give
+    them (lidar.py, camera_effects.py); "ideal" keeps the exact geometry of an even-beam,
+    instant LiDAR and a clean camera (`azimuth_steps` default: 2048 real, 1024 ideal).
     `workers` frames render at a time (threads; default: up to 4, one a core); the bytes
     do not depend on it. Returns the sequence folder.
     """
@@ -105,18 +149,19 @@ def generate(
     if not str(sequence) or "/" in str(sequence):
         raise ConfigError(f"synthetic sequence {sequence!r}: expected a folder name such as '00'")
     sequence, seed, num_frames = str(sequence), int(seed), int(num_frames)
+    lidar = LidarSpec.for_sensor(sensor, beams, azimuth_steps)  # also checks the sensor
     args = dict(
         preset=preset,
         seed=seed,
         num_frames=num_frames,
+        sensor=sensor,
         beams=beams,
-        azimuth_steps=azimuth_steps,
+        azimuth_steps=lidar.azimuth_steps,
         image_size=list(image_size),
         route_file=None if route_file is None else os.path.basename(route_file),
     )
     paths = writer.sequence_paths(root, sequence)
     _check_folder(paths)
-    lidar = LidarSpec(beams=beams, azimuth_steps=azimuth_steps)
     directions = lidar.directions()  # also checks the beam count
     camera = Camera(image_size)
     route = plan_route(preset, seed, num_frames, route_file)
@@ -126,6 +171,8 @@ def generate(
 
     velo = lidar_poses(route)
     cam = velo @ cam2_in_velo()
+    motion = sweep_motion(route, SPEED[spec.world])
+    real = sensor == "real"
     passes = spec.passes
     bar = tqdm(
         total=len(velo),
@@ -137,11 +184,14 @@ def generate(
         condition = CONDITIONS[passes[k].condition]
         scene = RayScene([world.static, world.dynamic(condition, passes[k].cars)])
 
-        def frame(i, scene=scene, condition=condition):
+        look = pass_look(seed, int(k)) if real else None
+
+        def frame(i, scene=scene, condition=condition, look=look):
             rng = np.random.default_rng([seed, 505, int(i)])  # per frame: order-independent
-            points = scan(scene, world, velo[i], lidar, directions, rng)
+            sweep = (motion[i, :3], motion[i, 3]) if real else None
+            points = scan(scene, world, velo[i], lidar, directions, rng, sweep)
             writer.write_scan(paths["velodyne"] / f"{i:06d}.bin", points)
-            image = camera.render(scene, world, condition, cam[i], rng)
+            image = camera.render(scene, world, condition, cam[i], rng, look)
             writer.write_image(paths["image_2"] / f"{i:06d}.png", image)
 
         # Frames are independent and numpy / open3d release the GIL: two at a time keep

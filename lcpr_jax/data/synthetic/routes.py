@@ -54,6 +54,8 @@ class Route:
     pass_index: np.ndarray
     centreline: Polyline
     spacing: float
+    lateral: np.ndarray | None = None  # [N] metres right of the centre line (None: unknown)
+    terrain: object = None  # terrain.Terrain the route runs over (None: flat ground)
 
 
 def street_grid(seed: int, num: int = 40):
@@ -112,33 +114,62 @@ def canal_loop(seed: int, length: float) -> Polyline:
     return Polyline(pts * (length / unit), closed=True)
 
 
-def drive(centreline: Polyline, passes, num_frames: int) -> Route:
+MAX_DRIFT = 1.5  # metres: how far a driver wanders from the lane centre
+SPEED_CHANGE = 0.15  # later passes drive up to 15 % faster or slower (other frame spacing)
+
+
+def _wander(rng, s, amplitude):
+    """Smooth random offsets [n] along arc lengths `s` [n]: three waves of 30-250 m."""
+    wavelengths = rng.uniform(30.0, 250.0, 3)
+    phases = rng.uniform(0, 2 * np.pi, 3)
+    weights = rng.dirichlet(np.ones(3))
+    waves = np.sin(2 * np.pi * s[:, None] / wavelengths + phases) @ weights
+    return amplitude * waves
+
+
+def drive(centreline: Polyline, passes, num_frames: int, seed: int | None = None) -> Route:
     """Frames over `centreline` for each pass (lateral metres right of travel, reverse flag).
 
     Frames are split evenly over the passes; later passes start a fraction of a spacing
-    later so they do not sample the exact same spots.
+    later so they do not sample the exact same spots. With a `seed`, every pass wanders
+    within its lane (up to MAX_DRIFT) and its speed changes along the way, and later
+    passes drive at another mean speed, as real drives do; without, they retrace the
+    lane centre at one spacing.
     """
     num_passes = len(passes)
     counts = [num_frames // num_passes + (k < num_frames % num_passes) for k in range(num_passes)]
     spacing = centreline.length / max(counts[0], 1)
-    positions, yaws, pass_index = [], [], []
+    positions, yaws, pass_index, laterals = [], [], [], []
     for k, (spec, count) in enumerate(zip(passes, counts, strict=True)):
-        s = (0.37 * k) * spacing + np.arange(count) * spacing
+        steps = np.full(count, spacing)
+        drift = np.zeros(count)
+        if seed is not None:
+            rng = np.random.default_rng([seed, 909, k])
+            mean = 1.0 if k == 0 else 1.0 + rng.uniform(-SPEED_CHANGE, SPEED_CHANGE)
+            travelled = np.arange(count) * spacing * mean
+            steps = spacing * mean * (1.0 + _wander(rng, travelled, 0.12))
+            drift = np.clip(_wander(rng, travelled, 1.1), -MAX_DRIFT, MAX_DRIFT)
+        s = (0.37 * k) * spacing + np.r_[0.0, np.cumsum(steps)][:count]
         if spec.reverse:
             s = centreline.length - s
         xy, tangent = centreline.at(s)
         if spec.reverse:
             tangent = -tangent
         right = np.stack([tangent[:, 1], -tangent[:, 0]], axis=1)
-        positions.append(xy + spec.lateral * right)
-        yaws.append(np.arctan2(tangent[:, 1], tangent[:, 0]))
+        lateral = spec.lateral + drift
+        positions.append(xy + lateral[:, None] * right)
+        # The car turns with its drift: heading follows the path it actually drives.
+        turn = np.arctan(np.gradient(drift) / np.maximum(steps, 1e-3)) if count > 1 else 0.0
+        yaws.append(np.arctan2(tangent[:, 1], tangent[:, 0]) - turn)
         pass_index.append(np.full(count, k))
+        laterals.append(lateral)
     return Route(
         np.concatenate(positions),
         np.concatenate(yaws),
         np.concatenate(pass_index),
         centreline,
         spacing,
+        np.concatenate(laterals),
     )
 
 

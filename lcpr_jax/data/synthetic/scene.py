@@ -12,6 +12,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from lcpr_jax.data.synthetic import meshes as m
+from lcpr_jax.data.synthetic import terrain
 from lcpr_jax.data.synthetic.routes import Polyline, Route, street_grid
 
 ROAD_HALF_WIDTH = 8.5  # four 3.5 m lanes plus a parking strip each side
@@ -112,9 +113,22 @@ class World:
     roads: object
     water_level: float | None = None
     canal_half_width: object = None
+    terrain: object = None  # terrain.Terrain; None: flat
+
+    def ground_height(self, xy) -> np.ndarray:
+        """Ground height [n] at xy [n, 2] (0 on flat ground)."""
+        if self.terrain is None:
+            return np.zeros(len(xy))
+        return terrain.ground_height(self.kind, self.terrain, self.roads, xy)
+
+    def raise_to_ground(self, mesh: m.Mesh) -> m.Mesh:
+        return mesh if self.terrain is None else terrain.raise_mesh(mesh, self.ground_height)
 
     def dynamic(self, condition, cars: int) -> m.Mesh:
         """Foliage for the condition's season and the parked cars of draw `cars`."""
+        return self.raise_to_ground(self._dynamic(condition, cars))
+
+    def _dynamic(self, condition, cars: int) -> m.Mesh:
         b = m.MeshBuilder()
         colours = FOLIAGE_COLOURS[condition.season]
         for i, (x, y, trunk, radius, height, z0) in enumerate(self.trees):
@@ -313,12 +327,32 @@ def _ground_plane(b, lo, hi, z=0.0, material=m.GROUND, colour=(0.5, 0.5, 0.5)):
     b.add(v, [[0, 1, 2], [0, 2, 3]], material, colour)
 
 
-def _finish(kind, seed, b, trees, parking, roads, **kw) -> World:
+def _ground(b, lo, hi, cell=1.0, outer=200.0):
+    """Ground of a town: a 1 m grid over lo..hi [2] (it takes the hills and curbs) and a
+    coarse 8 m grid around it out to `outer` metres (the camera's horizon)."""
+    v, t = terrain.ground_grid(lo, hi, cell)
+    b.add(v, t, m.GROUND, (0.5, 0.5, 0.5))
+    lo_out, hi_out = lo - outer, hi + outer
+    strips = [
+        ((lo_out[0], lo_out[1]), (hi_out[0], lo[1])),
+        ((lo_out[0], hi[1]), (hi_out[0], hi_out[1])),
+        ((lo_out[0], lo[1]), (lo[0], hi[1])),
+        ((hi[0], lo[1]), (hi_out[0], hi[1])),
+    ]
+    for a, c in strips:
+        v, t = terrain.ground_grid(np.array(a), np.array(c), 8.0)
+        b.add(v, t, m.GROUND, (0.5, 0.5, 0.5))
+
+
+def _finish(kind, seed, b, trees, parking, roads, route=None, **kw) -> World:
     trees = np.array(trees, np.float64).reshape(-1, 6)
     for tree in trees:
         _add_trunk(b, tree)
     parking = np.array(parking, np.float64).reshape(-1, 3)
-    return World(kind, seed, b.build(), trees, parking, roads, **kw)
+    hills = None if kind == "waterway" or route is None else route.terrain
+    world = World(kind, seed, b.build(), trees, parking, roads, terrain=hills, **kw)
+    world.static = world.raise_to_ground(world.static)
+    return world
 
 
 def build_urban_grid(seed: int, route: Route) -> World:
@@ -327,7 +361,7 @@ def build_urban_grid(seed: int, route: Route) -> World:
     pts = route.centreline.points
     lo, hi = pts.min(0) - MARGIN, pts.max(0) + MARGIN
     b, trees, parking = m.MeshBuilder(), [], []
-    _ground_plane(b, lo - 200.0, hi + 200.0)
+    _ground(b, lo, hi)
     for i in range(len(xs) - 1):
         for j in range(len(ys) - 1):
             x0, x1, y0, y1 = xs[i], xs[i + 1], ys[j], ys[j + 1]
@@ -356,7 +390,7 @@ def build_urban_grid(seed: int, route: Route) -> World:
                 np.array([0.0, 1.0]),
                 y1 - y0 - 2 * seg,
             )
-    return _finish("urban", seed, b, trees, parking, GridRoads(xs, ys))
+    return _finish("urban", seed, b, trees, parking, GridRoads(xs, ys), route)
 
 
 def _block(b, trees, rng, x0, x1, y0, y1):
@@ -406,7 +440,7 @@ def build_urban_route(seed: int, route: Route) -> World:
     pts = route.centreline.points
     lo, hi = pts.min(0) - MARGIN, pts.max(0) + MARGIN
     b, trees, parking = m.MeshBuilder(), [], []
-    _ground_plane(b, lo - 200.0, hi + 200.0)
+    _ground(b, lo, hi)
     ok = _clearance(roads, FRONTAGE - 0.5)
     piece = 120.0  # metres of street with one style
     line = route.centreline
@@ -446,7 +480,7 @@ def build_urban_route(seed: int, route: Route) -> World:
             _street_furniture(
                 b, trees, parking, rng, p0, direction, seg, ok=_clearance(roads, POLE_OFFSET - 0.5)
             )
-    return _finish("urban", seed, b, trees, parking, roads)
+    return _finish("urban", seed, b, trees, parking, roads, route)
 
 
 def build_waterway(seed: int, route: Route) -> World:

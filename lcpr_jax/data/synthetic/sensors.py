@@ -6,8 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lcpr_jax.data.synthetic import camera_effects, lidar, shading
 from lcpr_jax.data.synthetic import meshes as m
-from lcpr_jax.data.synthetic import shading
 from lcpr_jax.data.synthetic.calib import intrinsics
 from lcpr_jax.errors import ConfigError
 
@@ -19,6 +19,7 @@ REFLECTANCE[
     [m.GROUND, m.FACADE, m.ROOF, m.TRUNK, m.FOLIAGE, m.POLE, m.CAR, m.CAR_GLASS, m.WALL]
 ] = (0.22, 0.35, 0.3, 0.28, 0.18, 0.5, 0.6, 0.05, 0.32)
 PAINT_REFLECTANCE = 0.75
+SENSORS = ("real", "ideal")  # --sensor: the default first
 
 
 def rotate(vectors, rotation) -> np.ndarray:
@@ -47,14 +48,30 @@ class LidarSpec:
     min_range: float = 1.5
     range_noise: float = 0.02
     dropout: float = 0.05
+    model: str = "ideal"  # "ideal": even beams, no sweep; "real": lidar.py's HDL-64E
+
+    @classmethod
+    def for_sensor(cls, sensor: str, beams: int = 64, azimuth_steps: int | None = None):
+        """The LiDAR of `--sensor ideal` (today's: even beams, 1024 columns, 5 % drop) or
+        `--sensor real` (lidar.py: the HDL-64E's beams and 2048 columns, 2 % random drop)."""
+        if sensor not in SENSORS:
+            raise ConfigError(f"synthetic sensor {sensor!r}: expected one of {list(SENSORS)}")
+        if sensor == "ideal":
+            return cls(beams=beams, azimuth_steps=azimuth_steps or 1024)
+        steps = azimuth_steps or lidar.REAL_AZIMUTH_STEPS
+        return cls(beams=beams, azimuth_steps=steps, dropout=0.02, model="real")
 
     def directions(self) -> np.ndarray:
         """Unit ray directions [beams * azimuth_steps, 3] in the LiDAR frame, ring by ring."""
         if self.beams not in BEAM_LIMITS:
             raise ConfigError(f"LiDAR beams {self.beams}: expected one of {sorted(BEAM_LIMITS)}")
         top, bottom = BEAM_LIMITS[self.beams]
-        el = np.deg2rad(np.linspace(top, bottom, self.beams))[:, None]
         az = np.deg2rad(np.arange(self.azimuth_steps) * (360.0 / self.azimuth_steps))[None]
+        if self.model == "real":
+            el = np.deg2rad(lidar.beam_elevations(self.beams, top, bottom))[:, None]
+            az = az + np.deg2rad(lidar.azimuth_offsets(self.beams, self.azimuth_steps))[:, None]
+        else:
+            el = np.deg2rad(np.linspace(top, bottom, self.beams))[:, None]
         d = np.stack(
             np.broadcast_arrays(np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)), -1
         )
@@ -114,9 +131,13 @@ class RayScene:
         return self.scene.test_occlusions(rays, nthreads=self.nthreads).numpy().astype(bool)
 
 
-def scan(scene: RayScene, world, pose, spec: LidarSpec, directions, rng) -> np.ndarray:
+def scan(scene: RayScene, world, pose, spec: LidarSpec, directions, rng, motion=None):
     """One LiDAR sweep from `pose` [4, 4] (LiDAR to world): float32 [M, 4] x, y, z,
-    reflectance in the LiDAR frame. The water surface and misses return nothing."""
+    reflectance in the LiDAR frame. The water surface and misses return nothing.
+    `spec.model` "real" adds the real sensor's imperfections (lidar.real_scan; `motion`
+    is the sensor's translation and yaw over the sweep); "ideal" is an instant sweep."""
+    if spec.model == "real":
+        return lidar.real_scan(scene, world, pose, spec, directions, rng, motion)
     world_dirs = rotate(directions, pose[:3, :3])
     t, tri, normals = scene.cast(pose[:3, 3], world_dirs)
     n = len(t)
@@ -155,8 +176,9 @@ class Camera:
         d = pix @ np.linalg.inv(self.k).T
         self.directions = (d / np.linalg.norm(d, axis=1, keepdims=True)).astype(np.float32)
 
-    def render(self, scene: RayScene, world, condition, pose, rng) -> np.ndarray:
-        """RGB uint8 [H, W, 3] seen from `pose` [4, 4] (camera to world)."""
+    def render(self, scene: RayScene, world, condition, pose, rng, look=None) -> np.ndarray:
+        """RGB uint8 [H, W, 3] seen from `pose` [4, 4] (camera to world); `look`
+        (camera_effects.Look) develops it as a real camera, None as today's ideal one."""
         origin = pose[:3, 3].astype(np.float32)
         dirs = rotate(self.directions, pose[:3, :3])
         t, tri, normals = scene.cast(origin, dirs)
@@ -168,6 +190,8 @@ class Camera:
         colour[idx] = self._shade(
             scene, world, condition, origin, dirs[idx], t[idx], tri[idx], normals[idx], rng
         )
+        if look is not None:
+            return camera_effects.develop(colour, self.image_size, look, rng)
         # Sensor noise, one value per pixel for all channels.
         colour *= np.float32(255.0)
         colour += rng.standard_normal((len(t), 1), np.float32) * np.float32(3.0) + np.float32(0.5)

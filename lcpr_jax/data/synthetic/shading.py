@@ -102,8 +102,8 @@ def ground_colour(world, points, season) -> np.ndarray:
     return colour
 
 
-def facade_colour(points, normals, base, params) -> np.ndarray:
-    """Window rows on building faces; params: window spacing, floor height, style."""
+def facade_windows(points, normals, params) -> np.ndarray:
+    """True [n] where facade hits fall on a window pane (the camera's and the LiDAR's)."""
     u = points[:, 0] * -normals[:, 1] + points[:, 1] * normals[:, 0]
     z = points[:, 2]
     spacing, floor_h, style = params[:, 0], params[:, 1], params[:, 2]
@@ -116,7 +116,15 @@ def facade_colour(points, normals, base, params) -> np.ndarray:
         (fu > 0.25) & (fu < 0.72) & (fz > 0.32) & (fz < 0.78),
     )
     window = np.where(style == 1, (fz > 0.35) & (fz < 0.72) & (z > 0.4), window)
-    window &= style != 2
+    return window & (style != 2)
+
+
+def facade_colour(points, normals, base, params) -> np.ndarray:
+    """Window rows on building faces; params: window spacing, floor height, style."""
+    u = points[:, 0] * -normals[:, 1] + points[:, 1] * normals[:, 0]
+    z = points[:, 2]
+    spacing, floor_h, style = params[:, 0], params[:, 1], params[:, 2]
+    window = facade_windows(points, normals, params)
     siding = np.where(style == 2, np.where(np.mod(u, 0.6) < 0.3, 0.92, 1.04), 1.0)
     colour = base * siding[:, None]
     # Glass: dark, varied per pane (curtains, reflections), slightly blue.
