@@ -43,7 +43,7 @@ def develop(colour: np.ndarray, image_size, look: Look, rng, blur_px: float = 2.
     # Tone curve: more contrast and saturation than the flat shading (KITTI's colour camera).
     grey = img.mean(axis=2, keepdims=True)
     img = grey + (img - grey) * np.float32(1.45)
-    img = 0.5 + (img - 0.45) * np.float32(1.35)
+    img = 0.45 + (img - 0.45) * np.float32(1.7)
     # Vignetting: cos^4-like fall-off to the corners.
     yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
     r2 = ((xx - w / 2) / (w / 2)) ** 2 * 0.6 + ((yy - h / 2) / (w / 2)) ** 2 * 0.6

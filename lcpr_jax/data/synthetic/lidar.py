@@ -25,7 +25,7 @@ _UNIT_SEED = 64064
 REFLECTANCE = np.full(m.NUM_MATERIALS, 0.3, np.float32)
 REFLECTANCE[
     [m.GROUND, m.FACADE, m.ROOF, m.TRUNK, m.FOLIAGE, m.POLE, m.CAR, m.CAR_GLASS, m.WALL]
-] = (0.34, 0.36, 0.3, 0.32, 0.42, 0.5, 0.3, 0.06, 0.34)
+] = (0.4, 0.3, 0.3, 0.28, 0.34, 0.45, 0.26, 0.05, 0.3)
 PAINT_REFLECTANCE = 0.7
 FOLIAGE_PASS = 0.4  # chance a ray goes on through a tree crown or hedge
 WINDOW_PASS = 0.6  # chance a ray goes through a window pane into the room behind
@@ -126,16 +126,20 @@ def real_scan(scene, world, pose, spec, directions, rng, motion=None) -> np.ndar
 
     cos = np.abs(dot3(normals, world_dirs))
     refl = REFLECTANCE[np.minimum(mat, m.NUM_MATERIALS - 1)].copy()
-    refl[window] = 0.08
+    # Dark paint reflects the laser little too: scale by the surface's albedo (not the
+    # ground's, whose texture is shaded per point).
+    albedo = scene.colour[np.maximum(tri, 0)].mean(axis=1)
+    refl = np.where(mat == m.GROUND, refl, refl * (0.3 + 1.4 * albedo))
+    refl[window] = 0.06
     ground = np.flatnonzero(mat == m.GROUND)
     if len(ground):
         xy = origins[ground, :2] + world_dirs[ground, :2] * t[ground, None]
         refl[ground[shading.road_markings(world, xy)]] = PAINT_REFLECTANCE
     noise = rng.standard_normal((2, n), np.float32)
-    intensity = refl * (0.45 + 0.55 * cos) * np.exp(0.3 * noise[1])
+    intensity = refl * (0.75 + 0.25 * cos) * np.exp(0.3 * noise[1])
     # Drop: the return's power falls with range squared and with dark, grazing surfaces.
-    power = intensity / np.maximum(r / 40.0, 0.3) ** 2
-    p_drop = spec.dropout + 0.5 * np.exp(-power / 0.04) + 0.6 * (cos < 0.08)
+    power = intensity * cos / np.maximum(r / 20.0, 0.3) ** 2
+    p_drop = spec.dropout + 0.6 * np.exp(-power / 0.01) + 0.5 * (cos < 0.06)
     keep = hit & np.isfinite(r) & (mat != m.WATER) & (mat != 255) & (u[3] >= p_drop)
     keep &= (r >= spec.min_range) & (r <= spec.max_range)
     idx = np.flatnonzero(keep)

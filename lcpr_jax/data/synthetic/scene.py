@@ -12,7 +12,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from lcpr_jax.data.synthetic import meshes as m
-from lcpr_jax.data.synthetic import terrain
+from lcpr_jax.data.synthetic import street_life, terrain
 from lcpr_jax.data.synthetic.routes import Polyline, Route, street_grid
 
 ROAD_HALF_WIDTH = 8.5  # four 3.5 m lanes plus a parking strip each side
@@ -102,7 +102,8 @@ class PathRoads:
 @dataclass
 class World:
     """What the sensors see. `trees` [T, 6]: x, y, trunk height, canopy radius, canopy
-    height, ground z; `parking` [P, 3]: x, y, yaw. `roads` answers distance queries for the
+    height, ground z; `parking` [P, 6]: kerb-side slots x, y, yaw, outward normal (2, away
+    from the street centre), parkable (1) or not (0). `roads` answers distance queries for the
     ground texture; `canal_half_width(along)` is set for the waterway."""
 
     kind: str
@@ -147,30 +148,35 @@ class World:
                 lumpiness=0.35,
             )
         if len(self.parking):
-            stay = np.random.default_rng([self.seed, 404]).random(len(self.parking))
-            draw = np.random.default_rng([self.seed, 405, cars]).random((len(self.parking), 3))
-            for i, (x, y, yaw) in enumerate(self.parking):
-                # Long-term parkers (stay < 0.3) are there on every pass; the rest come and go.
-                if stay[i] < 0.3:
-                    key, shift = stay[i] / 0.3, 0.0
-                elif draw[i, 0] < 0.35:
+            slots = self.parking[self.parking[:, 5] > 0]
+            stay = np.random.default_rng([self.seed, 404]).random(len(slots))
+            draw = np.random.default_rng([self.seed, 405, cars]).random((len(slots), 3))
+            for i, (x, y, yaw) in enumerate(slots[:, :3]):
+                # Long-term parkers (stay < 0.45) are there on every pass; the rest come and
+                # go (half the other slots are taken on any one pass).
+                if stay[i] < 0.45:
+                    key, shift = stay[i] / 0.45, 0.0
+                elif draw[i, 0] < 0.5:
                     key, shift = draw[i, 1], (draw[i, 2] - 0.5) * 2.0
                 else:
                     continue
                 colour = CAR_COLOURS[int(key * 997) % len(CAR_COLOURS)]
-                _add_car(b, x + shift * np.cos(yaw), y + shift * np.sin(yaw), yaw, colour)
+                _add_car(b, x + shift * np.cos(yaw), y + shift * np.sin(yaw), yaw, colour, key)
+            street_life.add(b, self.seed, self.parking, condition, cars)
         return b.build()
 
 
-def _add_car(b, x, y, yaw, colour):
+def _add_car(b, x, y, yaw, colour, key=0.5):
+    """A car; `key` in [0, 1) picks its body: small car, saloon, estate or van."""
+    length, height = [(3.7, 1.4), (4.3, 1.45), (4.7, 1.5), (5.2, 2.1)][int(key * 4) % 4]
     c, s = np.cos(yaw), np.sin(yaw)
-    m.add_box(b, (x, y), (4.3, 1.8), 0.25, 1.0, yaw, m.CAR, colour)
+    m.add_box(b, (x, y), (length, 1.8), 0.25, 1.0, yaw, m.CAR, colour)
     m.add_box(
         b,
         (x - 0.25 * c, y - 0.25 * s),
-        (2.3, 1.6),
+        (length - 2.0, 1.6),
         1.0,
-        1.45,
+        height,
         yaw,
         m.CAR_GLASS,
         (0.12, 0.14, 0.17),
@@ -317,8 +323,9 @@ def _street_furniture(b, trees, parking, rng, start, direction, length, ok=None)
         s = rng.uniform(2.0, 6.0)
         while s < length:
             p = start + direction * s + side * normal * PARKING_OFFSET
-            if rng.random() < 0.7 and (ok is None or ok(p[None], PARKING_OFFSET - 0.5)[0]):
-                parking.append((p[0], p[1], yaw))
+            parkable = rng.random() < 0.7  # the rest: driveways, hydrants, bus stops
+            if ok is None or ok(p[None], PARKING_OFFSET - 0.5)[0]:
+                parking.append((p[0], p[1], yaw, *(side * normal), parkable))
             s += 6.0
 
 
@@ -348,7 +355,7 @@ def _finish(kind, seed, b, trees, parking, roads, route=None, **kw) -> World:
     trees = np.array(trees, np.float64).reshape(-1, 6)
     for tree in trees:
         _add_trunk(b, tree)
-    parking = np.array(parking, np.float64).reshape(-1, 3)
+    parking = np.array(parking, np.float64).reshape(-1, 6)
     hills = None if kind == "waterway" or route is None else route.terrain
     world = World(kind, seed, b.build(), trees, parking, roads, terrain=hills, **kw)
     world.static = world.raise_to_ground(world.static)
