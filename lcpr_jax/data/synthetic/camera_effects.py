@@ -8,6 +8,7 @@ shot plus read noise per channel.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,34 +29,51 @@ def pass_look(seed: int, pass_number: int) -> Look:
     return Look(float(rng.uniform(0.8, 1.25)), tuple(float(v) for v in wb))
 
 
-def develop(colour: np.ndarray, image_size, look: Look, rng, blur_px: float = 2.0) -> np.ndarray:
+SATURATION, CONTRAST, MID = 1.45, 1.7, 0.45
+
+
+@functools.lru_cache(maxsize=4)
+def _weights(h: int, w: int, blur_px: int):
+    """Per-pixel weights [H, W, 1] of the sharp and the motion-blurred image, vignetting
+    (cos^4-like fall-off to the corners) folded in; blur grows toward the sides."""
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+    r2 = (((xx - w / 2) / (w / 2)) ** 2 + ((yy - h / 2) / (w / 2)) ** 2) * 0.6
+    vignette = 1.0 - 0.25 * r2
+    side = (np.abs(xx - w / 2) / (w / 2)) ** 2 if blur_px else np.zeros_like(xx)
+    return ((1 - side) * vignette)[..., None], (side * vignette)[..., None]
+
+
+def develop(colour: np.ndarray, image_size, look: Look, rng, blur_px: int = 2) -> np.ndarray:
     """RGB uint8 [H, W, 3] from rendered linear light `colour` [H * W, 3] (0-1)."""
     import cv2
 
     h, w = image_size
     img = colour.reshape(h, w, 3).astype(np.float32)
     gain = look.exposure * float(np.exp(rng.normal(0.0, 0.05)))  # per-frame exposure jitter
-    img = img * (np.float32(gain) * np.asarray(look.white_balance, np.float32))
+    # Exposure, white balance, then a tone curve with more saturation and contrast than the
+    # flat shading (KITTI's colour camera), as one affine colour transform.
+    grey = np.full((3, 3), 1.0 / 3.0)
+    tone = CONTRAST * (SATURATION * np.eye(3) + (1 - SATURATION) * grey)
+    matrix = np.zeros((3, 4))
+    matrix[:, :3] = tone * (gain * np.asarray(look.white_balance))[None, :]
+    matrix[:, 3] = MID * (1 - CONTRAST)
+    img = cv2.transform(img, matrix)
     # Glare: light above the sensor's range spreads around the bright area.
-    over = np.maximum(img - 0.95, 0.0)
-    if over.any():
-        img = img + cv2.GaussianBlur(over, (0, 0), sigmaX=max(w / 80.0, 1.0)) * 1.5
-    # Tone curve: more contrast and saturation than the flat shading (KITTI's colour camera).
-    grey = img.mean(axis=2, keepdims=True)
-    img = grey + (img - grey) * np.float32(1.45)
-    img = 0.45 + (img - 0.45) * np.float32(1.7)
-    # Vignetting: cos^4-like fall-off to the corners.
-    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
-    r2 = ((xx - w / 2) / (w / 2)) ** 2 * 0.6 + ((yy - h / 2) / (w / 2)) ** 2 * 0.6
-    img = img * (1.0 - 0.25 * r2)[..., None]
-    # Motion blur of forward driving: the image flows outward, more at the sides.
-    k = int(round(blur_px)) * 2 + 1
-    if k > 1:
-        blurred = cv2.blur(img, (k, 1))
-        side = (np.abs(xx - w / 2) / (w / 2)) ** 2
-        img = img + (blurred - img) * side[..., None]
-    # Shot noise (grows with the signal) plus read noise, per channel, in 8-bit units.
-    img = np.clip(img, 0.0, 1.0) * np.float32(255.0)
-    sigma = np.sqrt(np.float32(0.6) * img + np.float32(4.0))
-    img = img + rng.standard_normal(img.shape, np.float32) * sigma + np.float32(0.5)
-    return np.clip(img, 0.0, 255.0).astype(np.uint8)
+    if img.max() > 1.0:
+        over = np.maximum(img - np.float32(1.0), np.float32(0.0))
+        img += cv2.GaussianBlur(over, (0, 0), sigmaX=max(w / 80.0, 1.0))
+    # Motion blur of forward driving (the image flows outward, more at the sides), and
+    # vignetting, by the cached weights.
+    sharp, blurred = _weights(h, w, int(blur_px))
+    if blur_px:
+        img = img * sharp + cv2.blur(img, (2 * int(blur_px) + 1, 1)) * blurred
+    else:
+        img = img * sharp
+    # Shot noise (grows with the signal) plus read noise in 8-bit units; one draw a pixel
+    # for its three channels (a draw per channel costs three times the time).
+    np.clip(img, 0.0, 1.0, out=img)
+    img *= np.float32(255.0)
+    noise = rng.standard_normal((h, w, 1), np.float32)
+    img += noise * (np.float32(2.5) + np.float32(0.035) * img) + np.float32(0.5)
+    np.clip(img, 0.0, 255.0, out=img)
+    return img.astype(np.uint8)
