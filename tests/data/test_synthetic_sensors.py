@@ -12,7 +12,7 @@ from lcpr_jax.data.synthetic import generate, plan_route
 from lcpr_jax.data.synthetic import meshes as m
 from lcpr_jax.data.synthetic.camera_effects import develop, pass_look
 from lcpr_jax.data.synthetic.generator import lidar_poses
-from lcpr_jax.data.synthetic.lidar import hdl64_elevations
+from lcpr_jax.data.synthetic.lidar import REAL_AZIMUTH_STEPS, hdl64_elevations
 from lcpr_jax.data.synthetic.presets import CONDITIONS
 from lcpr_jax.data.synthetic.routes import MAX_DRIFT
 from lcpr_jax.data.synthetic.scene import build_world
@@ -123,11 +123,11 @@ def test_ideal_and_real_files(tmp_path):
         for k in ("ideal", "real")
     }
     assert made["ideal"]["sensor"] == "ideal" and made["ideal"]["azimuth_steps"] == 1024
-    assert made["real"]["sensor"] == "real" and made["real"]["azimuth_steps"] == 2048
+    assert made["real"]["sensor"] == "real" and made["real"]["azimuth_steps"] == REAL_AZIMUTH_STEPS
     counts = {
         k: np.fromfile(tmp_path / k / "sequences/00/velodyne/000000.bin", np.float32).size // 4
         for k in made
     }
-    assert counts["ideal"] <= 64 * 1024 and 90_000 < counts["real"] < 64 * 2048
+    assert counts["ideal"] <= 64 * 1024 and 85_000 < counts["real"] < 64 * REAL_AZIMUTH_STEPS
     with pytest.raises(ConfigError, match="sensor"):
         generate(tmp_path / "bad", "00", "urban-loop", 0, 1, sensor="perfect", **small)

@@ -40,7 +40,7 @@ def main(argv=None) -> int:
         "--azimuth-steps",
         type=int,
         default=None,
-        help="LiDAR columns over 360 degrees (2048 with --sensor real, 1024 with ideal)",
+        help="LiDAR columns over 360 degrees (2083 with --sensor real, 1024 with ideal)",
     )
     parser.add_argument(
         "--sensor",

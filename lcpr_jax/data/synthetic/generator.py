@@ -137,7 +137,7 @@ def generate(
     1 m apart, at most `num_frames`; the preset then only chooses the world and light).
     `sensor` "real" (default) scans and images as a real HDL-64E and colour camera give
     them (lidar.py, camera_effects.py); "ideal" keeps the exact geometry of an even-beam,
-    instant LiDAR and a clean camera (`azimuth_steps` default: 2048 real, 1024 ideal).
+    instant LiDAR and a clean camera (`azimuth_steps` default: 2083 real, 1024 ideal).
     `workers` frames render at a time (threads; default: up to 4, one a core); the bytes
     do not depend on it. Returns the sequence folder.
     """

@@ -17,7 +17,7 @@ from lcpr_jax.data.synthetic import meshes as m
 from lcpr_jax.data.synthetic import shading
 
 SWEEP_SECONDS = 0.1
-REAL_AZIMUTH_STEPS = 2048  # HDL-64E at 10 Hz: ~1.3 M firings a second over 64 lasers
+REAL_AZIMUTH_STEPS = 2083  # HDL-64E at 10 Hz: ~1.33 M firings a second over 64 lasers
 # One calibrated unit: the same offsets in every sequence (a fixed seed, not the world's).
 _UNIT_SEED = 64064
 # Reflectance per material as KITTI's 0-1 values (asphalt ~0.3, vegetation bright in the
@@ -57,6 +57,28 @@ def range_bias(beams: int) -> np.ndarray:
     return (
         np.random.default_rng([_UNIT_SEED, 2, beams]).normal(0.0, 0.015, beams).astype(np.float32)
     )
+
+
+# The car under the sensor, in the LiDAR frame (metres; the road is 1.73 m down): body and
+# bonnet up to 0.95 m above the road, the cabin to 1.38 m. KITTI's scans have no ground
+# returns within ~4.6 m ahead and ~5.2 m behind for it, and reach ~3.5 m to the sides.
+EGO_BOXES = np.array(
+    [[-2.3, 2.0, -0.8, 0.8, -1.73, -0.78], [-1.2, 0.6, -0.75, 0.75, -1.73, -0.35]], np.float32
+)
+
+
+def ego_blocked(directions) -> np.ndarray:
+    """True [n] for rays from the sensor (the origin) that hit the car it sits on."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / directions
+        blocked = np.zeros(len(directions), bool)
+        for box in EGO_BOXES:
+            lo = box[[0, 2, 4]] * inv
+            hi = box[[1, 3, 5]] * inv
+            near = np.nanmax(np.minimum(lo, hi), axis=1)
+            far = np.nanmin(np.maximum(lo, hi), axis=1)
+            blocked |= (near <= far) & (far > 0)
+    return blocked
 
 
 def _rotate_z(vectors, angle):
@@ -139,8 +161,9 @@ def real_scan(scene, world, pose, spec, directions, rng, motion=None) -> np.ndar
     intensity = refl * (0.75 + 0.25 * cos) * np.exp(0.3 * noise[1])
     # Drop: the return's power falls with range squared and with dark, grazing surfaces.
     power = intensity * cos / np.maximum(r / 20.0, 0.3) ** 2
-    p_drop = spec.dropout + 0.6 * np.exp(-power / 0.01) + 0.5 * (cos < 0.06)
+    p_drop = spec.dropout + 0.6 * np.exp(-power / 0.015) + 0.5 * (cos < 0.06)
     keep = hit & np.isfinite(r) & (mat != m.WATER) & (mat != 255) & (u[3] >= p_drop)
+    keep &= ~ego_blocked(directions)
     keep &= (r >= spec.min_range) & (r <= spec.max_range)
     idx = np.flatnonzero(keep)
     beam = idx // steps

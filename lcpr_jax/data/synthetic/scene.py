@@ -305,7 +305,7 @@ def _street_furniture(b, trees, parking, rng, start, direction, length, ok=None)
     """
     normal = np.array([-direction[1], direction[0]])
     yaw = np.arctan2(direction[1], direction[0])
-    tree_lined = rng.random() < 0.4
+    tree_lined = rng.random() < 0.6
     for side in (-1.0, 1.0):
         s = rng.uniform(5.0, 20.0)
         while s < length:

@@ -53,7 +53,7 @@ class LidarSpec:
     @classmethod
     def for_sensor(cls, sensor: str, beams: int = 64, azimuth_steps: int | None = None):
         """The LiDAR of `--sensor ideal` (today's: even beams, 1024 columns, 5 % drop) or
-        `--sensor real` (lidar.py: the HDL-64E's beams and 2048 columns, 2 % random drop)."""
+        `--sensor real` (lidar.py: the HDL-64E's beams and 2083 columns, 2 % random drop)."""
         if sensor not in SENSORS:
             raise ConfigError(f"synthetic sensor {sensor!r}: expected one of {list(SENSORS)}")
         if sensor == "ideal":
