@@ -43,8 +43,11 @@ def _weights(h: int, w: int, blur_px: int):
     return ((1 - side) * vignette)[..., None], (side * vignette)[..., None]
 
 
-def develop(colour: np.ndarray, image_size, look: Look, rng, blur_px: int = 2) -> np.ndarray:
-    """RGB uint8 [H, W, 3] from rendered linear light `colour` [H * W, 3] (0-1)."""
+def develop(
+    colour: np.ndarray, image_size, look: Look, rng, blur_px: int = 2, rain: float = 0.0
+) -> np.ndarray:
+    """RGB uint8 [H, W, 3] from rendered linear light `colour` [H * W, 3] (0-1); `rain`
+    (0-1) adds falling streaks and blurred droplets on the lens."""
     import cv2
 
     h, w = image_size
@@ -69,6 +72,8 @@ def develop(colour: np.ndarray, image_size, look: Look, rng, blur_px: int = 2) -
         img = img * sharp + cv2.blur(img, (2 * int(blur_px) + 1, 1)) * blurred
     else:
         img = img * sharp
+    if rain:
+        img = _rain(img, rng, rain)
     # Shot noise (grows with the signal) plus read noise in 8-bit units; one draw a pixel
     # for its three channels (a draw per channel costs three times the time).
     np.clip(img, 0.0, 1.0, out=img)
@@ -77,3 +82,25 @@ def develop(colour: np.ndarray, image_size, look: Look, rng, blur_px: int = 2) -
     img += noise * (np.float32(2.5) + np.float32(0.035) * img) + np.float32(0.5)
     np.clip(img, 0.0, 255.0, out=img)
     return img.astype(np.uint8)
+
+
+def _rain(img: np.ndarray, rng, rain: float) -> np.ndarray:
+    """Falling streaks (sparse points smeared downward) and a few out-of-focus droplets."""
+    import cv2
+
+    h, w = img.shape[:2]
+    seeds = (rng.random((h, w), np.float32) > 1.0 - 0.004 * rain).astype(np.float32)
+    streaks = cv2.blur(seeds, (1, max(h // 12, 3))) * np.float32(2.5)
+    img = img + streaks[..., None] * np.float32(0.25)
+    for _ in range(int(6 * rain)):
+        x, y = int(rng.integers(w)), int(rng.integers(h))
+        radius = int(rng.integers(max(h // 30, 2), max(h // 10, 3)))
+        x0, x1, y0, y1 = (
+            max(x - radius, 0),
+            min(x + radius, w),
+            max(y - radius, 0),
+            min(y + radius, h),
+        )
+        patch = img[y0:y1, x0:x1]
+        img[y0:y1, x0:x1] = cv2.GaussianBlur(patch, (0, 0), radius / 2.0) * np.float32(1.08)
+    return img

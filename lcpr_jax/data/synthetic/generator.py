@@ -189,7 +189,8 @@ def generate(
         def frame(i, scene=scene, condition=condition, look=look):
             rng = np.random.default_rng([seed, 505, int(i)])  # per frame: order-independent
             sweep = (motion[i, :3], motion[i, 3]) if real else None
-            points = scan(scene, world, velo[i], lidar, directions, rng, sweep)
+            rain = condition.rain if real else 0.0
+            points = scan(scene, world, velo[i], lidar, directions, rng, sweep, rain)
             writer.write_scan(paths["velodyne"] / f"{i:06d}.bin", points)
             image = camera.render(scene, world, condition, cam[i], rng, look)
             writer.write_image(paths["image_2"] / f"{i:06d}.png", image)

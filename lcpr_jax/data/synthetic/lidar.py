@@ -90,12 +90,13 @@ def _rotate_z(vectors, angle):
     return out
 
 
-def real_scan(scene, world, pose, spec, directions, rng, motion=None) -> np.ndarray:
+def real_scan(scene, world, pose, spec, directions, rng, motion=None, rain=0.0) -> np.ndarray:
     """One sweep as the real sensor gives it: float32 [M, 4] x, y, z, intensity.
 
     `directions` [beams * steps, 3] ring by ring (LidarSpec.directions); `motion`:
     (translation [3] in metres, yaw in radians) of the sensor over the sweep in its own
-    frame at mid-sweep, or None for a standing sensor.
+    frame at mid-sweep, or None for a standing sensor. `rain` (0-1): a wet road returns
+    less, more random drop, and droplets return close to the sensor.
     """
     from lcpr_jax.data.synthetic.sensors import rotate
 
@@ -153,6 +154,8 @@ def real_scan(scene, world, pose, spec, directions, rng, motion=None) -> np.ndar
     albedo = scene.colour[np.maximum(tri, 0)].mean(axis=1)
     refl = np.where(mat == m.GROUND, refl, refl * (0.3 + 1.4 * albedo))
     refl[window] = 0.06
+    if rain:
+        refl[mat == m.GROUND] *= np.float32(1.0 - 0.45 * rain)  # water film: mirror-like
     ground = np.flatnonzero(mat == m.GROUND)
     if len(ground):
         xy = origins[ground, :2] + world_dirs[ground, :2] * t[ground, None]
@@ -161,7 +164,12 @@ def real_scan(scene, world, pose, spec, directions, rng, motion=None) -> np.ndar
     intensity = refl * (0.75 + 0.25 * cos) * np.exp(0.3 * noise[1])
     # Drop: the return's power falls with range squared and with dark, grazing surfaces.
     power = intensity * cos / np.maximum(r / 20.0, 0.3) ** 2
-    p_drop = spec.dropout + 0.6 * np.exp(-power / 0.015) + 0.5 * (cos < 0.06)
+    p_drop = spec.dropout + 0.06 * rain + 0.6 * np.exp(-power / 0.015) + 0.5 * (cos < 0.06)
+    if rain:  # droplets: a return 1.6-6 m out, weak, on a few rays
+        drops = u[1] > 1.0 - 0.004 * rain
+        r = np.where(drops, 1.6 + 4.4 * u[2], r)
+        intensity = np.where(drops, 0.02 + 0.08 * u[3], intensity)
+        hit, mat, p_drop = hit | drops, np.where(drops, m.WALL, mat), np.where(drops, 0.0, p_drop)
     keep = hit & np.isfinite(r) & (mat != m.WATER) & (mat != 255) & (u[3] >= p_drop)
     keep &= ~ego_blocked(directions)
     keep &= (r >= spec.min_range) & (r <= spec.max_range)

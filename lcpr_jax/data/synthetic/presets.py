@@ -24,6 +24,8 @@ class Condition:
     sky_zenith: tuple
     sky_horizon: tuple
     foliage: float
+    visibility: float = 350.0  # metres for 63 % haze (fog and rain: less)
+    rain: float = 0.0  # 0-1: wet, dim road for the LiDAR, droplets, streaks in the image
 
 
 CONDITIONS = {
@@ -41,6 +43,20 @@ CONDITIONS = {
     ),
     "winter-overcast": Condition(
         "winter", 180, 25, (1.0, 1.0, 1.0), 0.2, 0.78, (0.62, 0.64, 0.68), (0.8, 0.81, 0.84), 0.25
+    ),
+    # Dusk in the rain: low grey light, 140 m visibility, a wet road.
+    "dusk-rain": Condition(
+        "autumn",
+        250,
+        4,
+        (1.0, 0.75, 0.55),
+        0.1,
+        0.4,
+        (0.3, 0.32, 0.38),
+        (0.52, 0.5, 0.52),
+        0.7,
+        visibility=140.0,
+        rain=1.0,
     ),
 }
 
@@ -78,6 +94,11 @@ PRESETS = {
     "urban-offset": Preset(
         "urban",
         (Pass(INNER_LANE, False, "summer-noon", 0), Pass(OUTER_LANE, False, "summer-evening", 1)),
+    ),
+    # The loop again in the rain at dusk: haze, a wet road, droplets and streaks.
+    "urban-rain": Preset(
+        "urban",
+        (Pass(INNER_LANE, False, "summer-noon", 0), Pass(INNER_LANE, False, "dusk-rain", 1)),
     ),
     # Two sessions of the same town (same seed): summer and winter, each a loop driven twice.
     "seasons-summer": Preset(

@@ -131,13 +131,13 @@ class RayScene:
         return self.scene.test_occlusions(rays, nthreads=self.nthreads).numpy().astype(bool)
 
 
-def scan(scene: RayScene, world, pose, spec: LidarSpec, directions, rng, motion=None):
+def scan(scene: RayScene, world, pose, spec: LidarSpec, directions, rng, motion=None, rain=0.0):
     """One LiDAR sweep from `pose` [4, 4] (LiDAR to world): float32 [M, 4] x, y, z,
     reflectance in the LiDAR frame. The water surface and misses return nothing.
     `spec.model` "real" adds the real sensor's imperfections (lidar.real_scan; `motion`
     is the sensor's translation and yaw over the sweep); "ideal" is an instant sweep."""
     if spec.model == "real":
-        return lidar.real_scan(scene, world, pose, spec, directions, rng, motion)
+        return lidar.real_scan(scene, world, pose, spec, directions, rng, motion, rain)
     world_dirs = rotate(directions, pose[:3, :3])
     t, tri, normals = scene.cast(pose[:3, 3], world_dirs)
     n = len(t)
@@ -191,7 +191,8 @@ class Camera:
             scene, world, condition, origin, dirs[idx], t[idx], tri[idx], normals[idx], rng
         )
         if look is not None:
-            return camera_effects.develop(colour, self.image_size, look, rng)
+            rain = getattr(condition, "rain", 0.0)
+            return camera_effects.develop(colour, self.image_size, look, rng, rain=rain)
         # Sensor noise, one value per pixel for all channels.
         colour *= np.float32(255.0)
         colour += rng.standard_normal((len(t), 1), np.float32) * np.float32(3.0) + np.float32(0.5)

@@ -177,5 +177,5 @@ def light(condition, normals, lit) -> np.ndarray:
 
 
 def haze(colour, distance, condition) -> np.ndarray:
-    f = (1.0 - np.exp(-distance / HAZE_DISTANCE))[:, None]
+    f = (1.0 - np.exp(-distance / getattr(condition, "visibility", HAZE_DISTANCE)))[:, None]
     return colour * (1 - f) + _f32(condition.sky_horizon) * f
