@@ -131,3 +131,19 @@ def test_ideal_and_real_files(tmp_path):
     assert counts["ideal"] <= 64 * 1024 and 85_000 < counts["real"] < 64 * REAL_AZIMUTH_STEPS
     with pytest.raises(ConfigError, match="sensor"):
         generate(tmp_path / "bad", "00", "urban-loop", 0, 1, sensor="perfect", **small)
+
+
+def test_rain_brings_droplets_and_streaks():
+    scene, pose = _wall_scene(), np.eye(4)
+    spec = LidarSpec.for_sensor("real")
+    d = spec.directions()
+    dry = scan(scene, NOT_A_TOWN, pose, spec, d, np.random.default_rng(1))
+    wet = scan(scene, NOT_A_TOWN, pose, spec, d, np.random.default_rng(1), rain=1.0)
+    near = [int((np.linalg.norm(p[:, :3], axis=1) < 6.0).sum()) for p in (dry, wet)]
+    assert near[0] == 0 and near[1] > 100  # the wall is 10 m out; droplets are nearer
+    assert CONDITIONS["dusk-rain"].rain > 0 and CONDITIONS["dusk-rain"].visibility < 350
+    grey = np.full((94 * 310, 3), 0.3, np.float32)
+    look = pass_look(0, 0)
+    plain = develop(grey, (94, 310), look, np.random.default_rng(0)).astype(float)
+    rainy = develop(grey, (94, 310), look, np.random.default_rng(0), rain=1.0).astype(float)
+    assert rainy.mean() > plain.mean() + 0.5  # bright streaks
