@@ -31,7 +31,7 @@ def plan_route(preset_name: str, seed: int, num_frames: int, route_file=None) ->
     """Where each frame is taken, without rendering anything (cheap; used by tests too)."""
     preset = get_preset(preset_name)
     # Canals stay level (water); towns get hills.
-    hills = Terrain(seed, amplitude=0.0 if preset.world == "waterway" else 1.4)
+    hills = Terrain(seed, amplitude=0.0 if preset.world == "waterway" else 2.2)
     if route_file is not None:
         route = routes.route_from_poses(routes.read_kitti_poses(route_file), num_frames)
         route.terrain = hills

@@ -23,7 +23,7 @@ class Terrain:
     `amplitude` 0 gives flat ground (waterways: the water must stay level).
     """
 
-    def __init__(self, seed: int, amplitude: float = 1.4, waves: int = 4):
+    def __init__(self, seed: int, amplitude: float = 2.2, waves: int = 4):
         self.seed = seed
         rng = np.random.default_rng([seed, 808])
         angle = rng.uniform(0, 2 * np.pi, waves)
