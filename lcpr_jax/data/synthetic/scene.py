@@ -12,6 +12,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from lcpr_jax.data.synthetic import meshes as m
+from lcpr_jax.data.synthetic import street_life, terrain
 from lcpr_jax.data.synthetic.routes import Polyline, Route, street_grid
 
 ROAD_HALF_WIDTH = 8.5  # four 3.5 m lanes plus a parking strip each side
@@ -101,7 +102,8 @@ class PathRoads:
 @dataclass
 class World:
     """What the sensors see. `trees` [T, 6]: x, y, trunk height, canopy radius, canopy
-    height, ground z; `parking` [P, 3]: x, y, yaw. `roads` answers distance queries for the
+    height, ground z; `parking` [P, 6]: kerb-side slots x, y, yaw, outward normal (2, away
+    from the street centre), parkable (1) or not (0). `roads` answers distance queries for the
     ground texture; `canal_half_width(along)` is set for the waterway."""
 
     kind: str
@@ -112,9 +114,22 @@ class World:
     roads: object
     water_level: float | None = None
     canal_half_width: object = None
+    terrain: object = None  # terrain.Terrain; None: flat
+
+    def ground_height(self, xy) -> np.ndarray:
+        """Ground height [n] at xy [n, 2] (0 on flat ground)."""
+        if self.terrain is None:
+            return np.zeros(len(xy))
+        return terrain.ground_height(self.kind, self.terrain, self.roads, xy)
+
+    def raise_to_ground(self, mesh: m.Mesh) -> m.Mesh:
+        return mesh if self.terrain is None else terrain.raise_mesh(mesh, self.ground_height)
 
     def dynamic(self, condition, cars: int) -> m.Mesh:
         """Foliage for the condition's season and the parked cars of draw `cars`."""
+        return self.raise_to_ground(self._dynamic(condition, cars))
+
+    def _dynamic(self, condition, cars: int) -> m.Mesh:
         b = m.MeshBuilder()
         colours = FOLIAGE_COLOURS[condition.season]
         for i, (x, y, trunk, radius, height, z0) in enumerate(self.trees):
@@ -133,30 +148,35 @@ class World:
                 lumpiness=0.35,
             )
         if len(self.parking):
-            stay = np.random.default_rng([self.seed, 404]).random(len(self.parking))
-            draw = np.random.default_rng([self.seed, 405, cars]).random((len(self.parking), 3))
-            for i, (x, y, yaw) in enumerate(self.parking):
-                # Long-term parkers (stay < 0.3) are there on every pass; the rest come and go.
-                if stay[i] < 0.3:
-                    key, shift = stay[i] / 0.3, 0.0
-                elif draw[i, 0] < 0.35:
+            slots = self.parking[self.parking[:, 5] > 0]
+            stay = np.random.default_rng([self.seed, 404]).random(len(slots))
+            draw = np.random.default_rng([self.seed, 405, cars]).random((len(slots), 3))
+            for i, (x, y, yaw) in enumerate(slots[:, :3]):
+                # Long-term parkers (stay < 0.45) are there on every pass; the rest come and
+                # go (half the other slots are taken on any one pass).
+                if stay[i] < 0.45:
+                    key, shift = stay[i] / 0.45, 0.0
+                elif draw[i, 0] < 0.5:
                     key, shift = draw[i, 1], (draw[i, 2] - 0.5) * 2.0
                 else:
                     continue
                 colour = CAR_COLOURS[int(key * 997) % len(CAR_COLOURS)]
-                _add_car(b, x + shift * np.cos(yaw), y + shift * np.sin(yaw), yaw, colour)
+                _add_car(b, x + shift * np.cos(yaw), y + shift * np.sin(yaw), yaw, colour, key)
+            street_life.add(b, self.seed, self.parking, condition, cars)
         return b.build()
 
 
-def _add_car(b, x, y, yaw, colour):
+def _add_car(b, x, y, yaw, colour, key=0.5):
+    """A car; `key` in [0, 1) picks its body: small car, saloon, estate or van."""
+    length, height = [(3.7, 1.4), (4.3, 1.45), (4.7, 1.5), (5.2, 2.1)][int(key * 4) % 4]
     c, s = np.cos(yaw), np.sin(yaw)
-    m.add_box(b, (x, y), (4.3, 1.8), 0.25, 1.0, yaw, m.CAR, colour)
+    m.add_box(b, (x, y), (length, 1.8), 0.25, 1.0, yaw, m.CAR, colour)
     m.add_box(
         b,
         (x - 0.25 * c, y - 0.25 * s),
-        (2.3, 1.6),
+        (length - 2.0, 1.6),
         1.0,
-        1.45,
+        height,
         yaw,
         m.CAR_GLASS,
         (0.12, 0.14, 0.17),
@@ -285,7 +305,7 @@ def _street_furniture(b, trees, parking, rng, start, direction, length, ok=None)
     """
     normal = np.array([-direction[1], direction[0]])
     yaw = np.arctan2(direction[1], direction[0])
-    tree_lined = rng.random() < 0.4
+    tree_lined = rng.random() < 0.6
     for side in (-1.0, 1.0):
         s = rng.uniform(5.0, 20.0)
         while s < length:
@@ -303,8 +323,9 @@ def _street_furniture(b, trees, parking, rng, start, direction, length, ok=None)
         s = rng.uniform(2.0, 6.0)
         while s < length:
             p = start + direction * s + side * normal * PARKING_OFFSET
-            if rng.random() < 0.7 and (ok is None or ok(p[None], PARKING_OFFSET - 0.5)[0]):
-                parking.append((p[0], p[1], yaw))
+            parkable = rng.random() < 0.7  # the rest: driveways, hydrants, bus stops
+            if ok is None or ok(p[None], PARKING_OFFSET - 0.5)[0]:
+                parking.append((p[0], p[1], yaw, *(side * normal), parkable))
             s += 6.0
 
 
@@ -313,12 +334,32 @@ def _ground_plane(b, lo, hi, z=0.0, material=m.GROUND, colour=(0.5, 0.5, 0.5)):
     b.add(v, [[0, 1, 2], [0, 2, 3]], material, colour)
 
 
-def _finish(kind, seed, b, trees, parking, roads, **kw) -> World:
+def _ground(b, lo, hi, cell=1.0, outer=200.0):
+    """Ground of a town: a 1 m grid over lo..hi [2] (it takes the hills and curbs) and a
+    coarse 8 m grid around it out to `outer` metres (the camera's horizon)."""
+    v, t = terrain.ground_grid(lo, hi, cell)
+    b.add(v, t, m.GROUND, (0.5, 0.5, 0.5))
+    lo_out, hi_out = lo - outer, hi + outer
+    strips = [
+        ((lo_out[0], lo_out[1]), (hi_out[0], lo[1])),
+        ((lo_out[0], hi[1]), (hi_out[0], hi_out[1])),
+        ((lo_out[0], lo[1]), (lo[0], hi[1])),
+        ((hi[0], lo[1]), (hi_out[0], hi[1])),
+    ]
+    for a, c in strips:
+        v, t = terrain.ground_grid(np.array(a), np.array(c), 8.0)
+        b.add(v, t, m.GROUND, (0.5, 0.5, 0.5))
+
+
+def _finish(kind, seed, b, trees, parking, roads, route=None, **kw) -> World:
     trees = np.array(trees, np.float64).reshape(-1, 6)
     for tree in trees:
         _add_trunk(b, tree)
-    parking = np.array(parking, np.float64).reshape(-1, 3)
-    return World(kind, seed, b.build(), trees, parking, roads, **kw)
+    parking = np.array(parking, np.float64).reshape(-1, 6)
+    hills = None if kind == "waterway" or route is None else route.terrain
+    world = World(kind, seed, b.build(), trees, parking, roads, terrain=hills, **kw)
+    world.static = world.raise_to_ground(world.static)
+    return world
 
 
 def build_urban_grid(seed: int, route: Route) -> World:
@@ -327,7 +368,7 @@ def build_urban_grid(seed: int, route: Route) -> World:
     pts = route.centreline.points
     lo, hi = pts.min(0) - MARGIN, pts.max(0) + MARGIN
     b, trees, parking = m.MeshBuilder(), [], []
-    _ground_plane(b, lo - 200.0, hi + 200.0)
+    _ground(b, lo, hi)
     for i in range(len(xs) - 1):
         for j in range(len(ys) - 1):
             x0, x1, y0, y1 = xs[i], xs[i + 1], ys[j], ys[j + 1]
@@ -356,7 +397,7 @@ def build_urban_grid(seed: int, route: Route) -> World:
                 np.array([0.0, 1.0]),
                 y1 - y0 - 2 * seg,
             )
-    return _finish("urban", seed, b, trees, parking, GridRoads(xs, ys))
+    return _finish("urban", seed, b, trees, parking, GridRoads(xs, ys), route)
 
 
 def _block(b, trees, rng, x0, x1, y0, y1):
@@ -406,7 +447,7 @@ def build_urban_route(seed: int, route: Route) -> World:
     pts = route.centreline.points
     lo, hi = pts.min(0) - MARGIN, pts.max(0) + MARGIN
     b, trees, parking = m.MeshBuilder(), [], []
-    _ground_plane(b, lo - 200.0, hi + 200.0)
+    _ground(b, lo, hi)
     ok = _clearance(roads, FRONTAGE - 0.5)
     piece = 120.0  # metres of street with one style
     line = route.centreline
@@ -446,7 +487,7 @@ def build_urban_route(seed: int, route: Route) -> World:
             _street_furniture(
                 b, trees, parking, rng, p0, direction, seg, ok=_clearance(roads, POLE_OFFSET - 0.5)
             )
-    return _finish("urban", seed, b, trees, parking, roads)
+    return _finish("urban", seed, b, trees, parking, roads, route)
 
 
 def build_waterway(seed: int, route: Route) -> World:
