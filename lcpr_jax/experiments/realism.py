@@ -39,8 +39,8 @@ from pathlib import Path
 
 import numpy as np
 
-from lcpr_jax.baselines import scan_context as sc
 from lcpr_jax.errors import DataError
+from lcpr_jax.handcrafted import scan_context as sc
 
 RANGE_BINS = (0.0, 5.0, 10.0, 20.0, 40.0, 80.0)  # metres, horizontal distance
 HEIGHT_BINS = (-np.inf, -2.0, -1.6, -1.2, 0.0, 2.0, np.inf)  # metres, LiDAR frame z
