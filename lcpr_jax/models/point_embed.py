@@ -7,6 +7,7 @@ import jax
 import jax.numpy as jnp
 
 from lcpr_jax.ops import farthest_point_sample, gather_points, knn_indices
+from lcpr_jax.ops.matmul import dense_dot_general
 
 
 class SampleAndGroup(nn.Module):
@@ -31,13 +32,13 @@ class SampleAndGroup(nn.Module):
         centres = gather_points(xyz, centre_idx)
         nbr_idx = knn_indices(centres, xyz, self.num_neighbours)  # [B, S, k]
         # Kernel rows: features first, then coordinates, as the concatenated input.
-        projected = nn.Dense(self.dims[0], use_bias=False, name="fc0")(
-            jnp.concatenate([features, xyz], axis=-1)
-        )  # [B, N, dims[0]]
+        projected = nn.Dense(
+            self.dims[0], use_bias=False, dot_general=dense_dot_general, name="fc0"
+        )(jnp.concatenate([features, xyz], axis=-1))  # [B, N, dims[0]]
         h = gather_points(projected, nbr_idx) - gather_points(projected, centre_idx)[:, :, None, :]
         for i, dim in enumerate(self.dims):
             if i > 0:
-                h = nn.Dense(dim, use_bias=False, name=f"fc{i}")(h)
+                h = nn.Dense(dim, use_bias=False, dot_general=dense_dot_general, name=f"fc{i}")(h)
             h = nn.BatchNorm(
                 use_running_average=not train, axis_name=self.axis_name, name=f"bn{i}"
             )(h)
@@ -87,7 +88,7 @@ class PointEmbed(nn.Module):
         """float32 `[B, N, 3]` -> (tokens `[B, S2, D]`, centres `[B, S2, 3]`), in FPS order."""
         f = points
         for i, dim in enumerate(self.mlp_dims):
-            f = nn.Dense(dim, use_bias=False, name=f"mlp{i}")(f)
+            f = nn.Dense(dim, use_bias=False, dot_general=dense_dot_general, name=f"mlp{i}")(f)
             f = nn.BatchNorm(
                 use_running_average=not train, axis_name=self.axis_name, name=f"bn{i}"
             )(f)
