@@ -1,20 +1,50 @@
 """Paper-size LCPR descriptor throughput: JAX jit vs the PyTorch reference on the same weights.
 
-  python bench/bench_model.py [--config configs/default.py:paper] [--reps 3] [--torch_compile]
+  python bench/bench_model.py [--config configs/default.py:paper] [--rounds 3] [--torch_compile]
 
-Forward (eval mode) at batch 1 and 16, alternating frameworks rep by rep, and one
-train-mode forward + backward step of each; prints a table, achieved GFLOP/s
-(from XLA's cost analysis) and one JSON line.
+Cases: the eval-mode forward at batch 1 and 16 and one training step (forward, backward and an
+Adam update) at batch 16. The frameworks alternate round by round in one process and each row
+reports its median. Like with like: the headline ratios `jax_over_torch_*` divide by PyTorch
+with the FPS / kNN indices cached (a PyTorch pipeline calls compiled sampling kernels, not the
+reference's Python FPS loop; that loop's row is kept as `torch_loop_fps`, and JAX's own FPS +
+kNN time is a row of its own), and by `torch.compile` of the cached-ops network where
+`--torch_compile` is given and it compiles. The fp32 matmul peak (4096x1024x1024) of each
+framework is measured in the same run, before and after the cases; every row gives GFLOP/s
+(XLA's FLOP count of the JAX computation, used for both frameworks), its fraction of that
+peak, and the peak resident memory (RSS) of the process while the case ran.
+
+Profile of the JAX training step (paper size, batch 16, jax 0.10.2 on the 2-core CPU; a
+`jax.profiler` trace aggregated per HLO op, mapped to the ops' `op_name`):
+- The point stem's backward was most of the step: value_and_grad of PointEmbed alone took
+  5.8 s of the 7.3 s step (its forward 0.9 s). The two largest ops were fusions that copy the
+  BatchNorm backward's output transposed (`[262144, 128] -> [128, 262144]` and the stage-1
+  `[131072, 256]` one) with strided reads, 2.6 s and 2.7 s: XLA's CPU layout pass chose a
+  transposed operand for the weight gradient x^T g of the grouped Dense layers. Computing
+  that weight gradient as a batched product over 8192-row chunks (`lcpr_jax.ops.matmul`, a
+  custom VJP passed to those Dense layers as `dot_general`) removes the copies: the point
+  stem's value_and_grad ran 1.6-1.9x faster in alternated runs, gradients equal up to
+  rounding (7.8e-7 of the largest entry).
+- The scatter-add transposes of the grouping gathers are not the problem: 150-190 ms a
+  stage at batch 16 (the forward gathers 100-120 ms); sorted or segment-sum variants were
+  slower.
+- What is left is memory-bound passes over the `[B, S, k, C]` neighbourhood arrays (BatchNorm
+  statistics and their backward reductions, ReLU and the max over k: each pass reads
+  134 MB at stage 0) and the grouped Dense products themselves; FPS and kNN (while loops,
+  no gradient) are ~15 % of the step.
 """
 
 import argparse
 import json
+import statistics
 import sys
+import threading
 import time
 from pathlib import Path
 
 import jax
 import jax.numpy as jnp
+import numpy as np
+import optax
 import torch
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -28,7 +58,7 @@ from tests.models.helpers import random_inputs, random_variables  # noqa: E402
 from tests.models.torch_helpers import t, torch_net  # noqa: E402
 from tests.reference import lcpr_torch  # noqa: E402
 
-PRACTICAL_PEAK = "55-66 GFLOP/s (fp32 4096x1024x1024 matmul, NOTES.md)"
+LEARNING_RATE = 1e-4
 
 
 def loss_jax(desc):
@@ -50,14 +80,14 @@ class CachedPointOps:
     """Swaps the reference's Python-loop FPS and kNN for lookups of indices computed once.
 
     The eager FPS loop (S tiny ops per cloud) dominates the reference's time, while a real
-    PyTorch pipeline would call a compiled kernel; this row shows the network alone.
+    PyTorch pipeline would call a compiled kernel; these rows show the network alone.
     """
 
     def __init__(self):
         self.cache, self.saved = {}, None
 
     def _key(self, name, x, n):
-        return (name, tuple(x.shape), n, float(x.double().sum()))
+        return (name, tuple(x.shape), n, float(x.detach().double().sum()))
 
     def __enter__(self):
         fps, knn = lcpr_torch.farthest_point_sample, lcpr_torch.knn
@@ -75,11 +105,58 @@ class CachedPointOps:
                 self.cache[key] = knn(queries, xyz, k)
             return self.cache[key]
 
-        lcpr_torch.farthest_point_sample, lcpr_torch.knn = cached_fps, cached_knn
+        lcpr_torch.farthest_point_sample = torch.compiler.disable(cached_fps)
+        lcpr_torch.knn = torch.compiler.disable(cached_knn)
         return self
 
     def __exit__(self, *exc):
         lcpr_torch.farthest_point_sample, lcpr_torch.knn = self.saved
+
+
+class PeakRss:
+    """Peak resident memory (MiB) of this process while the `with` block runs (sampled)."""
+
+    def __init__(self, every_s: float = 0.005):
+        self.every_s, self.peak_mib = every_s, 0.0
+
+    @staticmethod
+    def now_mib() -> float:
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * 4096 / 2**20
+
+    def _watch(self):
+        while not self._stop.is_set():
+            self.peak_mib = max(self.peak_mib, self.now_mib())
+            self._stop.wait(self.every_s)
+
+    def __enter__(self):
+        self.peak_mib = self.now_mib()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._watch, daemon=True)
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join()
+        self.peak_mib = max(self.peak_mib, self.now_mib())
+
+
+def matmul_peaks(reps: int = 3) -> dict:
+    """GFLOP/s of an fp32 4096x1024x1024 matmul in each framework (best of `reps`)."""
+    rng = np.random.default_rng(0)
+    a = rng.standard_normal((4096, 1024)).astype(np.float32)
+    b = rng.standard_normal((1024, 1024)).astype(np.float32)
+    flop = 2 * 4096 * 1024 * 1024
+    mm = jax.jit(jnp.matmul)
+    ja, jb = jnp.asarray(a), jnp.asarray(b)
+    ta, tb = torch.from_numpy(a), torch.from_numpy(b)
+    mm(ja, jb).block_until_ready()
+    times = {"jax": [], "torch": []}
+    for _ in range(reps):
+        times["jax"].append(timed(lambda: mm(ja, jb).block_until_ready()))
+        times["torch"].append(timed(lambda: ta @ tb))
+    return {name: flop / min(ts) / 1e9 for name, ts in times.items()}
 
 
 def point_ops(points, m):
@@ -93,25 +170,155 @@ def point_ops(points, m):
     return out
 
 
-def timed(fn, reps):
-    best = []
-    for _ in range(reps):
-        start = time.perf_counter()
+def timed(fn) -> float:
+    start = time.perf_counter()
+    fn()
+    return time.perf_counter() - start
+
+
+def run_case(fns: dict, rounds: int) -> dict:
+    """name -> (median seconds, peak RSS MiB); the callables alternate round by round."""
+    times = {name: [] for name in fns}
+    rss = dict.fromkeys(fns, 0.0)
+    for _ in range(rounds):
+        for name, fn in fns.items():
+            with PeakRss() as mem:
+                times[name].append(timed(fn))
+            rss[name] = max(rss[name], mem.peak_mib)
+    return {name: (statistics.median(ts), rss[name]) for name, ts in times.items()}
+
+
+def in_cache(cached: CachedPointOps, fn):
+    """`fn` run with the cached FPS / kNN indices swapped in."""
+
+    def run():
+        with cached:
+            fn()
+
+    return run
+
+
+def try_compile(name, net, warm):
+    """torch.compile(net) warmed by `warm(compiled)`, or None with one printed sentence."""
+    try:
+        compiled = torch.compile(net)
+        warm(compiled)
+        return compiled
+    except Exception as exc:  # noqa: BLE001 - report and go on with eager only
+        print(f"torch.compile failed for {name}: {type(exc).__name__}: {exc}"[:300])
+        return None
+
+
+def forward_case(model, variables, ref, images, points, b, args, cfg):
+    """Rows of the eval-mode forward at batch b: (framework, seconds, RSS MiB), GFLOP a call."""
+    img, pts = images[:b], points[:b]
+    compiled = jax.jit(model.apply).lower(variables, img, pts).compile()
+    gflop = flops_of(compiled) / 1e9
+    t_img, t_pts = t(img), t(pts)
+
+    def torch_fwd(net):
+        with torch.no_grad():
+            net(t_img, t_pts)
+
+    ops = jax.jit(lambda p: point_ops(p, cfg.model))
+    fns = {
+        "jax": lambda: compiled(variables, img, pts).block_until_ready(),
+        "jax FPS+kNN": lambda: jax.block_until_ready(ops(pts)),
+        "torch_loop_fps": lambda: torch_fwd(ref),
+    }
+    cached = CachedPointOps()
+    with cached:
+        torch_fwd(ref)  # fills the index cache
+    fns["torch"] = in_cache(cached, lambda: torch_fwd(ref))
+    if args.torch_compile:
+        with cached:
+            comp = try_compile(f"forward b{b}", ref, lambda c: (torch_fwd(c), torch_fwd(c)))
+        if comp is not None:
+            fns["torch_compile"] = in_cache(cached, lambda: torch_fwd(comp))
+    for fn in fns.values():
         fn()
-        best.append(time.perf_counter() - start)
-    return min(best)
+    return run_case(fns, args.rounds), gflop
+
+
+def train_case(model, variables, cfg, images, points, b, args):
+    """Rows of one training step (forward, backward, Adam update) at batch b, GFLOP a step."""
+    img, pts = images[:b], points[:b]
+    tx = optax.adam(LEARNING_RATE)
+
+    def step(params, opt_state, batch_stats):
+        def loss_fn(p):
+            desc, new = model.apply(
+                {"params": p, "batch_stats": batch_stats},
+                img,
+                pts,
+                train=True,
+                mutable=["batch_stats"],
+            )
+            return loss_jax(desc), new["batch_stats"]
+
+        (loss, stats), grads = jax.value_and_grad(loss_fn, has_aux=True)(params)
+        updates, opt_state = tx.update(grads, opt_state, params)
+        return optax.apply_updates(params, updates), opt_state, stats, loss
+
+    params, stats = variables["params"], variables["batch_stats"]
+    opt_state = tx.init(params)
+    compiled = jax.jit(step).lower(params, opt_state, stats).compile()
+    gflop = flops_of(compiled) / 1e9
+    # The same state every call: each step times the same work.
+    jax_step = lambda: jax.block_until_ready(compiled(params, opt_state, stats))  # noqa: E731
+
+    t_img, t_pts = t(img), t(pts)
+
+    def torch_stepper(net):
+        opt = torch.optim.Adam(net.parameters(), lr=LEARNING_RATE)
+
+        def run():
+            opt.zero_grad(set_to_none=True)
+            loss_torch(net(t_img, t_pts)).backward()
+            opt.step()
+
+        return run
+
+    ref_loop = torch_net(cfg.model, variables).train()
+    ref = torch_net(cfg.model, variables).train()
+    cached = CachedPointOps()
+    torch_run = torch_stepper(ref)
+    with cached:
+        torch_run()  # fills the index cache
+
+    fns = {
+        "jax": jax_step,
+        "torch": in_cache(cached, torch_run),
+        "torch_loop_fps": torch_stepper(ref_loop),
+    }
+    if args.torch_compile:
+        ref_c = torch_net(cfg.model, variables).train()
+        with cached:
+            comp = try_compile(f"train b{b}", ref_c, lambda c: None)
+        if comp is not None:
+            comp_run = torch_stepper(comp)
+            try:
+                with cached:
+                    comp_run()
+                    comp_run()
+                fns["torch_compile"] = in_cache(cached, comp_run)
+            except Exception as exc:  # noqa: BLE001
+                print(f"torch.compile failed for train b{b}: {type(exc).__name__}: {exc}"[:300])
+    for fn in fns.values():
+        fn()
+    return run_case(fns, args.rounds), gflop
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--config", default="configs/default.py:paper")
-    parser.add_argument("--reps", type=int, default=3)
+    parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--batches", default="1,16")
     parser.add_argument("--train_batch", type=int, default=16)
     parser.add_argument(
         "--torch_compile",
         action="store_true",
-        help="add a torch.compile row (its compile took ~100 s here and was not faster)",
+        help="add torch.compile rows (the cached-ops network; its compile takes minutes here)",
     )
     args = parser.parse_args()
     torch.set_num_threads(max(1, torch.get_num_threads()))
@@ -121,114 +328,61 @@ def main():
     images, points = random_inputs(cfg, batch=max(batches + [args.train_batch]), seed=0)
     variables = random_variables(model, images[:1], points[:1], seed=0)
     ref = torch_net(cfg.model, variables).eval()
-    compiled_ref = None
-    if args.torch_compile:
-        try:
-            # Dynamo would unroll the reference's Python FPS loop (S steps) into one huge
-            # graph; the point ops stay eager and the network around them is compiled.
-            lcpr_torch.farthest_point_sample = torch.compiler.disable(
-                lcpr_torch.farthest_point_sample
-            )
-            lcpr_torch.knn = torch.compiler.disable(lcpr_torch.knn)
-            compiled_ref = torch.compile(ref)
-        except Exception as exc:  # noqa: BLE001 - report and go on with eager only
-            print(f"torch.compile unavailable: {exc}")
+    peaks_before = matmul_peaks()
 
-    forward = jax.jit(model.apply)
-    rows, result = [], {"config": args.config, "threads_torch": torch.get_num_threads()}
+    cases = []  # (case, {framework: (seconds, rss)}, frames, GFLOP a call)
     for b in batches:
-        img, pts = images[:b], points[:b]
-        lowered = forward.lower(variables, img, pts).compile()
-        gflop = flops_of(lowered) / 1e9
-        t_img, t_pts = t(img), t(pts)
-
-        def jax_fn(fn=lowered, img=img, pts=pts):
-            fn(variables, img, pts).block_until_ready()
-
-        def torch_fn(net=ref, t_img=t_img, t_pts=t_pts):
-            with torch.no_grad():
-                net(t_img, t_pts)
-
-        jax_fn()
-        torch_fn()
-        comp_fn = None
-        if compiled_ref is not None:
-            comp_fn = lambda: torch_fn(compiled_ref)  # noqa: E731, B023 - used in this iteration
-            try:
-                comp_fn()
-                comp_fn()
-            except Exception as exc:  # noqa: BLE001
-                print(f"torch.compile failed at batch {b}: {type(exc).__name__}: {exc}"[:300])
-                comp_fn = None
-        times = {"jax": [], "torch": [], "torch_compile": [], "torch_cached_ops": []}
-        cached = CachedPointOps()
-        for _ in range(args.reps):  # alternate so load drift hits both
-            times["jax"].append(timed(jax_fn, 1))
-            times["torch"].append(timed(torch_fn, 1))
-            if comp_fn is not None:
-                times["torch_compile"].append(timed(comp_fn, 1))
-            with cached:
-                torch_fn()  # fills the index cache (untimed)
-                times["torch_cached_ops"].append(timed(torch_fn, 1))
-        for name, ts in times.items():
-            if not ts:
-                continue
-            sec = min(ts)
-            rows.append((f"forward b{b}", name, sec, b / sec, gflop / sec))
-            result[f"{name}_fps_b{b}"] = round(b / sec, 2)
-        result["gflop_per_frame"] = round(gflop / b, 3)
-        ops = jax.jit(lambda p: point_ops(p, cfg.model))
-        jax.block_until_ready(ops(pts))
-        sec = timed(lambda p=pts, ops=ops: jax.block_until_ready(ops(p)), args.reps)
-        rows.append((f"forward b{b}", "jax FPS+kNN", sec, b / sec, float("nan")))
-
-    # One train-mode forward + backward step of each (gradients of a triplet loss).
+        rows, gflop = forward_case(model, variables, ref, images, points, b, args, cfg)
+        cases.append((f"forward b{b}", rows, b, gflop))
     b = args.train_batch
-    img, pts = images[:b], points[:b]
+    rows, gflop = train_case(model, variables, cfg, images, points, b, args)
+    cases.append((f"train b{b}", rows, b, gflop))
+    peaks_after = matmul_peaks()
+    peak = {name: statistics.mean([peaks_before[name], peaks_after[name]]) for name in peaks_before}
 
-    def loss_fn(params):
-        desc, _ = model.apply(
-            {"params": params, "batch_stats": variables["batch_stats"]},
-            img,
-            pts,
-            train=True,
-            mutable=["batch_stats"],
-        )
-        return loss_jax(desc)
-
-    step = jax.jit(jax.value_and_grad(loss_fn)).lower(variables["params"]).compile()
-    train_gflop = flops_of(step) / 1e9
-    jax_step = lambda: jax.block_until_ready(step(variables["params"]))  # noqa: E731
-    train_ref = torch_net(cfg.model, variables).train()
-    t_img, t_pts = t(img), t(pts)
-
-    def torch_step():
-        train_ref.zero_grad(set_to_none=True)
-        loss_torch(train_ref(t_img, t_pts)).backward()
-
-    jax_step()
-    torch_step()
-    times = {"jax": [], "torch": []}
-    for _ in range(max(1, args.reps - 1)):
-        times["jax"].append(timed(jax_step, 1))
-        times["torch"].append(timed(torch_step, 1))
-    for name, ts in times.items():
-        sec = min(ts)
-        rows.append((f"train step b{b}", name, sec, b / sec, train_gflop / sec))
-        result[f"{name}_train_fps_b{b}"] = round(b / sec, 2)
-
+    result = {
+        "config": args.config,
+        "threads_torch": torch.get_num_threads(),
+        "peak_gflops": {name: round(v, 1) for name, v in peak.items()},
+        "peak_gflops_before_after": {
+            name: [round(peaks_before[name], 1), round(peaks_after[name], 1)] for name in peak
+        },
+    }
     print(
         f"\n{args.config}: {jax.devices()[0].device_kind}, torch threads {torch.get_num_threads()}"
     )
-    print(f"{'case':<16}{'framework':<15}{'seconds':>9}{'frames/s':>10}{'GFLOP/s':>9}")
-    for case, name, sec, fps, gfs in rows:
-        print(f"{case:<16}{name:<15}{sec:>9.3f}{fps:>10.2f}{gfs:>9.1f}")
-    print(f"GFLOP/s uses XLA's FLOP count for both; practical peak here: {PRACTICAL_PEAK}")
-    for b in batches:
-        if f"torch_fps_b{b}" in result:
-            result[f"jax_over_torch_b{b}"] = round(
-                result[f"jax_fps_b{b}"] / result[f"torch_fps_b{b}"], 2
+    print(
+        f"fp32 4096x1024x1024 matmul peak in this run: JAX {peak['jax']:.1f}, "
+        f"PyTorch {peak['torch']:.1f} GFLOP/s (mean of before and after the cases)"
+    )
+    head = f"{'case':<14}{'framework':<16}{'seconds':>9}{'frames/s':>10}{'GFLOP/s':>9}"
+    print(head + f"{'of peak':>9}{'RSS MiB':>9}")
+    for case, rows, frames, gflop in cases:
+        key = case.replace(" ", "_")
+        for name, (sec, rss) in rows.items():
+            own_peak = peak["torch" if name.startswith("torch") else "jax"]
+            gfs = float("nan") if "FPS" in name else gflop / sec
+            print(
+                f"{case:<14}{name:<16}{sec:>9.3f}{frames / sec:>10.2f}{gfs:>9.1f}"
+                f"{gfs / own_peak:>9.2f}{rss:>9.0f}"
             )
+            tag = name.replace(" ", "_").replace("+", "_")
+            result[f"{tag}_fps_{key}"] = round(frames / sec, 2)
+            if gfs == gfs:  # not NaN (the FPS + kNN row has no FLOP count of its own)
+                result[f"{tag}_peak_fraction_{key}"] = round(gfs / own_peak, 3)
+            result[f"{tag}_rss_mib_{key}"] = round(rss)
+        result[f"gflop_per_frame_{key}"] = round(gflop / frames, 3)
+        for other in ("torch", "torch_compile", "torch_loop_fps"):
+            if other in rows:
+                ratio = rows[other][0] / rows["jax"][0]
+                suffix = "" if other == "torch" else other.removeprefix("torch")
+                result[f"jax_over_torch{suffix}_{key}"] = round(ratio, 2)
+    print(
+        "GFLOP/s: XLA's FLOP count of the JAX computation for both frameworks; 'of peak' "
+        "divides by that framework's matmul peak; 'torch' rows use cached FPS / kNN indices "
+        "('torch_loop_fps': the reference's Python FPS loop); RSS: the process's peak while "
+        "the case ran (it includes everything loaded before)."
+    )
     print(json.dumps(result))
 
 
