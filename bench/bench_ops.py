@@ -6,7 +6,10 @@ Clouds are the KITTI sample scans of ../shared/data when they are there (random 
 divided by 50 as the network sees them), else Gaussian blobs. Prints a table (ms per cloud:
 median and minimum over rounds in which the methods alternate; on a busy machine the minimum
 is the better estimate of the unloaded cost) and one JSON line. Open3D and PyTorch rows are
-left out where those packages are not installed.
+left out where those packages are not installed, and the jaxkd row (a kd-tree in pure JAX,
+`pip install jaxkd`) where it is not. The second grouping stage's shape is
+`--points 512 --samples 256`. (jaxknn, the other JAX kd-tree on the package index, needs
+Python >= 3.12 and does not install here.)
 """
 
 import argparse
@@ -79,7 +82,7 @@ def make_methods(clouds: np.ndarray, centres: np.ndarray, num_samples: int, k: i
             nns.knn_index()
             nns.knn_search(q, k)
 
-    return {
+    methods = {
         "lcpr_jax FPS (jit)": (
             "fps",
             lambda: farthest_point_sample(pts_j, num_samples).block_until_ready(),
@@ -96,6 +99,17 @@ def make_methods(clouds: np.ndarray, centres: np.ndarray, num_samples: int, k: i
         ),
         "Open3D core.nns knn (build+search)": ("knn", o3d_knn),
     }
+    try:  # the kd-tree of the package index (pure JAX), an anchor only
+        import jaxkd
+
+        kd = jax.jit(jax.vmap(lambda p, q: jaxkd.build_and_query(p, q, k=k)[0]))
+        methods["jaxkd build_and_query (jit, vmap)"] = (
+            "knn",
+            lambda: kd(pts_j, cen_j).block_until_ready(),
+        )
+    except ImportError:
+        pass
+    return methods
 
 
 def time_batch(clouds, centres, num_samples, k, rounds):
