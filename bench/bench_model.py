@@ -22,15 +22,20 @@ Profile of the JAX training step (paper size, batch 16, jax 0.10.2 on the 2-core
   transposed operand for the weight gradient x^T g of the grouped Dense layers. Computing
   that weight gradient as a batched product over 8192-row chunks (`lcpr_jax.ops.matmul`, a
   custom VJP passed to those Dense layers as `dot_general`) removes the copies: the point
-  stem's value_and_grad ran 1.6-1.9x faster in alternated runs, gradients equal up to
+  stem's value_and_grad ran 1.5-1.9x faster in alternated runs, gradients equal up to
   rounding (7.8e-7 of the largest entry).
 - The scatter-add transposes of the grouping gathers are not the problem: 150-190 ms a
   stage at batch 16 (the forward gathers 100-120 ms); sorted or segment-sum variants were
   slower.
-- What is left is memory-bound passes over the `[B, S, k, C]` neighbourhood arrays (BatchNorm
-  statistics and their backward reductions, ReLU and the max over k: each pass reads
-  134 MB at stage 0) and the grouped Dense products themselves; FPS and kNN (while loops,
-  no gradient) are ~15 % of the step.
+- After the fix (whole step, machine shared): dots 46 % of the traced time, transposed
+  copies 10 % (the largest left: NeXtVLAD's `bn_logits` backward, ~2 %), the rest
+  memory-bound passes over the `[B, S, k, C]` neighbourhoods (BatchNorm statistics and
+  their backward reductions, ReLU and the max over k: 134 MB a pass at stage 0) and the
+  IRFFN / NeXtVLAD elementwise work; FPS and kNN (while loops, no gradient) ~6 %.
+- Measured here with the machine shared (load 14-16), one run: training step b16 JAX 0.59
+  frames/s, PyTorch with cached indices 0.37 (1.60x), 0.36 of JAX's matmul peak in the run;
+  forward b16 2.33x, b1 10x (PyTorch's two threads lose most under load: take idle figures
+  before trusting these ratios).
 """
 
 import argparse
