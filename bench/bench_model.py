@@ -22,7 +22,8 @@ Profile of the JAX training step (paper size, batch 16, jax 0.10.2 on the 2-core
   transposed operand for the weight gradient x^T g of the grouped Dense layers. Computing
   that weight gradient as a batched product over 8192-row chunks (`lcpr_jax.ops.matmul`, a
   custom VJP passed to those Dense layers as `dot_general`) removes the copies: the point
-  stem's value_and_grad ran 1.5-1.9x faster in alternated runs, gradients equal up to
+  stem's value_and_grad ran 1.5-1.9x faster in alternated runs and the whole step's 1.6x
+  (30.1 -> 18.8 s, median of 3 alternated rounds, machine shared), gradients equal up to
   rounding (7.8e-7 of the largest entry).
 - The scatter-add transposes of the grouping gathers are not the problem: 150-190 ms a
   stage at batch 16 (the forward gathers 100-120 ms); sorted or segment-sum variants were
