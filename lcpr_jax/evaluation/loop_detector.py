@@ -72,6 +72,33 @@ class LoopDetector:
             threshold = saved_threshold(workdir)
         return cls.from_variables(config, variables, threshold, min_gap)
 
+    @classmethod
+    def from_export(cls, path, threshold=None, min_gap: int = 50):
+        """A detector on an export of `python -m lcpr_jax.export` (no model code).
+
+        path: the export folder or its `descriptor.jaxexport` (run by JAX), or its
+        `descriptor.onnx` (run by onnxruntime); model.json beside it gives the
+        preprocessing. threshold None: every best match is returned.
+        """
+        from pathlib import Path
+
+        from lcpr_jax.export import load
+        from lcpr_jax.export.model_card import data_config, read_card
+        from lcpr_jax.export.onnx_artifact import OnnxDescriptor
+
+        data = data_config(read_card(path))
+        if Path(path).suffix == ".onnx":
+            run = OnnxDescriptor(path)
+            detector = cls(lambda v, *a, **k: None, {}, data, threshold, min_gap)
+            # onnxruntime runs outside jit: replace the jitted forward, same signature.
+            detector._forward = lambda _v, images, points, **extra: run(
+                images, points, *extra.values()
+            )
+            return detector
+        exported = load(path)
+        forward = lambda _v, images, points, **extra: exported(images, points, *extra.values())  # noqa: E731
+        return cls(forward, {}, data, threshold, min_gap)
+
     def __len__(self) -> int:
         return self._count
 

@@ -1,0 +1,87 @@
+"""`export_checkpoint`: a training run's checkpoint -> descriptor.jaxexport, descriptor.onnx, model.json."""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from pathlib import Path
+
+import jax
+
+from lcpr_jax.errors import CheckpointError
+from lcpr_jax.export.descriptor import DescriptorSpec, descriptor_function
+from lcpr_jax.export.jax_artifact import JAX_FILE, PLATFORMS, export_jax, write_jax
+from lcpr_jax.export.model_card import build_card, write_card
+from lcpr_jax.export.onnx_artifact import ONNX_FILE, OPSET, export_onnx
+from lcpr_jax.export.substitute import SUBSTITUTED
+
+# Imported from where it lives today (another change moves it to a lower package).
+from lcpr_jax.train.checkpoints import BEST_DIR, LATEST_DIR, load_variables
+
+FORMATS = ("jax", "onnx")
+
+
+def checkpoint_step(workdir: str | os.PathLike, which: str) -> int:
+    """The step `load_variables(workdir, which)` restores (same choice of folder)."""
+    if which not in ("best", "latest"):
+        return int(Path(which).name)
+    workdir = Path(workdir)
+    for sub in (BEST_DIR, LATEST_DIR) if which == "best" else (LATEST_DIR,):
+        steps = [int(e.name) for e in (workdir / sub).glob("*") if e.name.isdigit()]
+        if steps:
+            return max(steps)
+    raise CheckpointError(f"{workdir}: no checkpoint found; train first or check --workdir")
+
+
+def export_variables(config, variables, out, checkpoint: dict, formats=FORMATS) -> dict:
+    """Writes the artefacts of `formats` and model.json into `out`; returns model.json's dict
+    (with "seconds": the time each artefact took)."""
+    bad = [f for f in formats if f not in FORMATS]
+    if bad or not formats:
+        raise ValueError(f"export formats {list(formats)}: expected a subset of {list(FORMATS)}")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    spec = DescriptorSpec.from_config(config)
+    fn = descriptor_function(config, variables)
+    files, seconds = {}, {}
+    if "jax" in formats:
+        start = time.perf_counter()
+        write_jax(export_jax(fn, spec), out / JAX_FILE)
+        seconds["jax"] = time.perf_counter() - start
+        files["jax"] = {
+            "file": JAX_FILE,
+            "platforms": list(PLATFORMS),
+            "batch": "symbolic b",
+            "jax_version": jax.__version__,
+        }
+    if "onnx" in formats:
+        from importlib.metadata import version
+
+        start = time.perf_counter()
+        export_onnx(fn, spec, out / ONNX_FILE)
+        seconds["onnx"] = time.perf_counter() - start
+        files["onnx"] = {
+            "file": ONNX_FILE,
+            "opset": OPSET,
+            "batch": "symbolic b",
+            "converter": f"jax2onnx {version('jax2onnx')}",
+            "rewritten_for_export": SUBSTITUTED,
+        }
+    card = build_card(config, spec, checkpoint, files)
+    write_card(card, out)
+    return card | {"seconds": seconds}
+
+
+def export_checkpoint(workdir, which: str = "best", out=None, formats=FORMATS) -> dict:
+    """Restores `workdir`'s checkpoint (train.checkpoints.load_variables) and exports it to
+    `out` (default `workdir/export`)."""
+    config, variables = load_variables(workdir, which)
+    step = checkpoint_step(workdir, which)
+    if which == "best" and not any(Path(workdir, BEST_DIR).glob("[0-9]*")):
+        which = "latest"  # load_variables fell back (and said so)
+    out = Path(workdir) / "export" if out is None else Path(out)
+    checkpoint = {"workdir": str(Path(workdir).absolute()), "which": which, "step": step}
+    card = export_variables(config, variables, out, checkpoint, formats)
+    print(f"exported step {step} of {workdir} to {out}: {sorted(card['files'])}", file=sys.stderr)
+    return card

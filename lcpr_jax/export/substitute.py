@@ -1,0 +1,39 @@
+"""While tracing an export, the model's FPS, kNN and azimuth sort use `export.point_ops`."""
+
+from __future__ import annotations
+
+import contextlib
+
+from lcpr_jax.export import point_ops
+from lcpr_jax.models import lcpr, point_embed
+
+# (module, name it calls) -> the exportable formulation with the same indices. The modules
+# bind these names at import time, so they are swapped where they are looked up.
+_SUBSTITUTES = (
+    (point_embed, "farthest_point_sample", point_ops.farthest_point_sample),
+    (point_embed, "knn_indices", point_ops.knn_indices),
+    (lcpr, "azimuth_order", point_ops.azimuth_order),
+)
+# What the report and model.json say was rewritten, and why.
+SUBSTITUTED = {
+    "farthest_point_sample": "ops.fps groups the batch two clouds at a time (needs a concrete "
+    "batch size); rewritten as one lax.scan over the samples for the whole batch",
+    "knn_indices": "ops.knn selects through a min tree in a fori_loop of per-cloud scatters "
+    "(needs a concrete batch size); rewritten as direct distances + top_k (ONNX TopK)",
+    "azimuth_order": "stable argsort written as top_k over all centres (ONNX TopK, ties by "
+    "the lower index)",
+}
+
+
+@contextlib.contextmanager
+def exportable_point_ops():
+    """Within the block, LCPR and the baselines built on PointEmbed trace the export
+    formulations; the originals are put back afterwards, also on error."""
+    saved = [(module, name, getattr(module, name)) for module, name, _ in _SUBSTITUTES]
+    try:
+        for module, name, replacement in _SUBSTITUTES:
+            setattr(module, name, replacement)
+        yield
+    finally:
+        for module, name, original in saved:
+            setattr(module, name, original)
