@@ -1,4 +1,4 @@
-"""python -m lcpr_jax.export --workdir DIR [--checkpoint best] [--out DIR/export] [--formats jax,onnx]"""
+"""python -m lcpr_jax.export --workdir DIR [--checkpoint best] [--out DIR/export]."""
 
 import argparse
 import json

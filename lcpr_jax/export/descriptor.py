@@ -1,4 +1,4 @@
-"""The function that is exported: preprocessed inputs -> L2-normalised descriptor, weights baked in."""
+"""The exported function: preprocessed inputs -> L2-normalised descriptor, weights baked in."""
 
 from __future__ import annotations
 

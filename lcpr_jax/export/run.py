@@ -1,4 +1,4 @@
-"""`export_checkpoint`: a training run's checkpoint -> descriptor.jaxexport, descriptor.onnx, model.json."""
+"""`export_checkpoint`: a run's checkpoint -> descriptor.jaxexport, descriptor.onnx, model.json."""
 
 from __future__ import annotations
 

@@ -10,16 +10,31 @@ from lcpr_jax.models import build_model
 TOLERANCE = 1e-4
 
 
+# Compiled functions kept between tests of one session: each compile of a model costs
+# seconds, and several tests run the same export.
+_CACHE = {}
+
+
 def model_descriptors(config, variables, inputs) -> np.ndarray:
     """The trained model (the repository's ops and modules) on preprocessed inputs."""
-    model = build_model(config.model)
-    forward = jax.jit(lambda *a: model.apply(variables, a[0], a[1], train=False))
-    return np.asarray(forward(*inputs))
+    key = ("model", id(variables))
+    if key not in _CACHE:
+        model = build_model(config.model)
+
+        def forward(images, points, *range_images):
+            extra = {"range_images": range_images[0]} if range_images else {}
+            return model.apply(variables, images, points, train=False, **extra)
+
+        _CACHE[key] = jax.jit(forward)
+    return np.asarray(_CACHE[key](*inputs))
 
 
 def exported_differences(out_dir, inputs, want, batches=(1, 16)) -> dict:
     """{(runtime, batch): max |exported - want|} over every frame, batch by batch."""
-    runtimes = {"jax": load(out_dir), "onnx": OnnxDescriptor(out_dir)}
+    key = ("export", str(out_dir))
+    if key not in _CACHE:
+        _CACHE[key] = {"jax": load(out_dir), "onnx": OnnxDescriptor(out_dir)}
+    runtimes = _CACHE[key]
     diffs = {}
     n = len(inputs[0])
     for name, run in runtimes.items():

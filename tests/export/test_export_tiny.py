@@ -54,13 +54,15 @@ def test_real_kitti_frames_match_the_trained_model(tiny_export, shared_data):
     assert max(diffs.values()) < TOLERANCE, diffs
 
 
+@pytest.mark.slow
 def test_jaxexport_runs_without_the_model_code(tiny_export, tmp_path):
     """The .jaxexport alone, in a Python where lcpr_jax, flax and ml_collections cannot load."""
     inputs = network_inputs(tiny_export.config, generated_frames(2, seed=3))
     np.savez(tmp_path / "in.npz", images=inputs[0], points=inputs[1])
+    artefact = str(tiny_export.out / "descriptor.jaxexport")
     code = _BLOCKER.format(names=("lcpr_jax", "flax", "ml_collections", "configs")) + (
         "import jax, numpy as np\n"
-        f"exp = jax.export.deserialize(bytearray(open({str(tiny_export.out / 'descriptor.jaxexport')!r}, 'rb').read()))\n"
+        f"exp = jax.export.deserialize(bytearray(open({artefact!r}, 'rb').read()))\n"
         f"a = np.load({str(tmp_path / 'in.npz')!r})\n"
         f"np.save({str(tmp_path / 'out.npy')!r}, np.asarray(exp.call(a['images'], a['points'])))\n"
     )
@@ -84,7 +86,7 @@ def test_onnx_runs_without_jax_from_raw_frames(tiny_export, tmp_path):
         f"sys.argv = ['client', {str(tiny_export.out)!r}, {str(tmp_path / 'frames.npz')!r}, "
         f"{str(tmp_path / 'out.npy')!r}]\n"
         f"runpy.run_path({str(client)!r}, run_name='__main__')\n"
-        "assert not any(m.split('.')[0] in BLOCKED for m in sys.modules), 'a blocked module loaded'\n"
+        "assert not any(m.split('.')[0] in BLOCKED for m in sys.modules), 'blocked module'\n"
     )
     subprocess.run([sys.executable, "-I", "-c", code], check=True, timeout=300)
     inputs = network_inputs(tiny_export.config, frames)
