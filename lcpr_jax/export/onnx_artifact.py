@@ -20,6 +20,25 @@ OPSET = 21
 OUTPUT_NAME = "descriptor"
 
 
+@contextlib.contextmanager
+def _flax_max_pool_unpatched():
+    """jax2onnx 0.13 replaces `flax.linen.max_pool` while converting by a function that takes
+    `window_shape` only by keyword, which breaks `nn.max_pool(x, (2, 2), ...)` (NetVLAD's VGG,
+    the baselines' ResNet stem). Without that patch flax's own max_pool lowers to
+    `lax.reduce_window_max`, which jax2onnx converts (MaxPool)."""
+    try:
+        from jax2onnx.plugins.flax.linen.max_pool import MaxPoolPlugin
+    except ImportError:  # another jax2onnx layout: nothing to undo
+        yield
+        return
+    saved = MaxPoolPlugin.__dict__["binding_specs"]
+    MaxPoolPlugin.binding_specs = classmethod(lambda cls: [])
+    try:
+        yield
+    finally:
+        MaxPoolPlugin.binding_specs = saved
+
+
 def export_onnx(fn, spec: DescriptorSpec, path: str | os.PathLike, opset: int = OPSET) -> Path:
     """Converts `fn` to ONNX at `path` with a symbolic batch `b` and the spec's input names."""
     from jax2onnx import to_onnx
@@ -28,7 +47,8 @@ def export_onnx(fn, spec: DescriptorSpec, path: str | os.PathLike, opset: int = 
     # jax2onnx prints plugin debug lines and onnx_ir warns about untyped shape constants;
     # neither says anything about the result, which the parity tests check.
     logging.getLogger("onnx_ir").setLevel(logging.ERROR)
-    with exportable_point_ops(), contextlib.redirect_stdout(io.StringIO()):
+    quiet = contextlib.redirect_stdout(io.StringIO())
+    with exportable_point_ops(), _flax_max_pool_unpatched(), quiet:
         model = to_onnx(
             fn,
             shapes,
