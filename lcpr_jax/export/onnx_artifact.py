@@ -48,7 +48,7 @@ def export_onnx(fn, spec: DescriptorSpec, path: str | os.PathLike, opset: int = 
     # neither says anything about the result, which the parity tests check.
     logging.getLogger("onnx_ir").setLevel(logging.ERROR)
     quiet = contextlib.redirect_stdout(io.StringIO())
-    with exportable_point_ops(), _flax_max_pool_unpatched(), quiet:
+    with exportable_point_ops("onnx"), _flax_max_pool_unpatched(), quiet:
         model = to_onnx(
             fn,
             shapes,
@@ -75,6 +75,9 @@ class OnnxDescriptor:
             raise DataError(f"{path}: no such file; expected a {ONNX_FILE} written by the export")
         options = ort.SessionOptions()
         options.log_severity_level = 3  # graph clean-up notes are not problems
+        # Spinning worker threads cost up to 2x on a busy 2-core machine (measured at paper
+        # size, batch 1); idle threads then sleep instead.
+        options.add_session_config_entry("session.intra_op.allow_spinning", "0")
         if threads:
             options.intra_op_num_threads = threads
         try:

@@ -16,6 +16,8 @@ from lcpr_jax.ops.distance import squared_distance
 
 # Width of the first level of the two-level argmax (as lcpr_jax.ops.fps).
 _BLOCK = 128
+# FPS picks per loop iteration in the ONNX formulation.
+_UNROLL = 8
 
 
 def _first_argmax(values: jax.Array) -> jax.Array:
@@ -67,6 +69,51 @@ def farthest_point_sample(points: jax.Array, num_samples: int, start_index: int 
 
     _, picked = lax.scan(step, (min_dist, first), None, length=num_samples - 1)
     return jnp.concatenate([first[:, None], picked.T], axis=1)
+
+
+def farthest_point_sample_few_nodes(
+    points: jax.Array, num_samples: int, start_index: int = 0
+) -> jax.Array:
+    """The same indices as `farthest_point_sample`, with few operations per pick.
+
+    For ONNX: onnxruntime pays a fixed cost per node and loop iteration (the gathers and
+    the two-level argmax above make ~50 nodes, 2.8 ms a pick at paper size), so the last
+    pick's coordinates are read by a one-hot sum (exact: one value plus zeros) and the
+    next pick is one ArgMax (first index of the maximum, the same tie rule).
+    """
+    _, num_points, _ = points.shape
+    if not 1 <= num_samples <= num_points or not 0 <= start_index < num_points:
+        raise ValueError(
+            f"farthest_point_sample: num_samples={num_samples}, start_index={start_index} "
+            f"for N={num_points}"
+        )
+    coords = jnp.moveaxis(lax.stop_gradient(points).astype(jnp.float32), -1, 0)  # [3, B, N]
+    lane = jnp.arange(num_points, dtype=jnp.int32)
+    min_dist = jnp.full_like(coords[0], jnp.inf)
+    first = jnp.zeros_like(coords[0, :, 0], jnp.int32) + jnp.int32(start_index)
+
+    def pick(min_dist, last):
+        hit = lane[None, None] == last[None, :, None]  # [1, B, N]
+        centre = jnp.sum(jnp.where(hit, coords, 0.0), axis=2, keepdims=True)  # [3, B, 1]
+        diff = coords - centre
+        sq = jnp.maximum(diff * diff, 0.0)  # rounded on its own, as ops.distance
+        min_dist = jnp.minimum(min_dist, sq[0] + sq[1] + sq[2])
+        return min_dist, jnp.argmax(min_dist, axis=1).astype(jnp.int32)
+
+    def step(carry, _):
+        # _UNROLL picks per loop iteration: onnxruntime's Loop costs about as much per
+        # iteration as the body's nodes. Picks past S - 1 are computed and dropped.
+        min_dist, last = carry
+        picks = []
+        for _ in range(_UNROLL):
+            min_dist, last = pick(min_dist, last)
+            picks.append(last)
+        return (min_dist, last), jnp.stack(picks, axis=1)  # [B, _UNROLL]
+
+    rounds = -(-(num_samples - 1) // _UNROLL)
+    _, picked = lax.scan(step, (min_dist, first), None, length=rounds)  # [rounds, B, U]
+    picked = jnp.moveaxis(picked, 0, 1).reshape(-1, rounds * _UNROLL)[:, : num_samples - 1]
+    return jnp.concatenate([first[:, None], picked], axis=1)
 
 
 def knn_indices(queries: jax.Array, points: jax.Array, k: int) -> jax.Array:

@@ -9,15 +9,25 @@ from lcpr_jax.models import lcpr, point_embed
 
 # (module, name it calls) -> the exportable formulation with the same indices. The modules
 # bind these names at import time, so they are swapped where they are looked up.
-_SUBSTITUTES = (
-    (point_embed, "farthest_point_sample", point_ops.farthest_point_sample),
-    (point_embed, "knn_indices", point_ops.knn_indices),
-    (lcpr, "azimuth_order", point_ops.azimuth_order),
-)
+# The FPS differs per target: XLA is fastest with the two-level argmax, onnxruntime with
+# the fewest nodes per loop iteration.
+_SUBSTITUTES = {
+    "jax": (
+        (point_embed, "farthest_point_sample", point_ops.farthest_point_sample),
+        (point_embed, "knn_indices", point_ops.knn_indices),
+        (lcpr, "azimuth_order", point_ops.azimuth_order),
+    ),
+    "onnx": (
+        (point_embed, "farthest_point_sample", point_ops.farthest_point_sample_few_nodes),
+        (point_embed, "knn_indices", point_ops.knn_indices),
+        (lcpr, "azimuth_order", point_ops.azimuth_order),
+    ),
+}
 # What the report and model.json say was rewritten, and why.
 SUBSTITUTED = {
     "farthest_point_sample": "ops.fps groups the batch two clouds at a time (needs a concrete "
-    "batch size); rewritten as one lax.scan over the samples for the whole batch",
+    "batch size); rewritten as one lax.scan over the samples for the whole batch (ONNX: a "
+    "Loop whose body reads the last pick by a one-hot sum and picks by ArgMax)",
     "knn_indices": "ops.knn selects through a min tree in a fori_loop of per-cloud scatters "
     "(needs a concrete batch size); rewritten as direct distances + top_k (ONNX TopK)",
     "azimuth_order": "stable argsort written as top_k over all centres (ONNX TopK, ties by "
@@ -26,12 +36,14 @@ SUBSTITUTED = {
 
 
 @contextlib.contextmanager
-def exportable_point_ops():
+def exportable_point_ops(target: str = "jax"):
     """Within the block, LCPR and the baselines built on PointEmbed trace the export
-    formulations; the originals are put back afterwards, also on error."""
-    saved = [(module, name, getattr(module, name)) for module, name, _ in _SUBSTITUTES]
+    formulations for `target` ("jax" or "onnx"); the originals are put back afterwards,
+    also on error."""
+    substitutes = _SUBSTITUTES[target]
+    saved = [(module, name, getattr(module, name)) for module, name, _ in substitutes]
     try:
-        for module, name, replacement in _SUBSTITUTES:
+        for module, name, replacement in substitutes:
             setattr(module, name, replacement)
         yield
     finally:

@@ -24,8 +24,9 @@ def _clouds(batch, n, seed, quantise=False):
 def test_fps_and_knn_indices_equal_the_ops(batch, quantise):
     pts = _clouds(batch, 1000, seed=batch, quantise=quantise)
     want = np.asarray(ops.farthest_point_sample(pts, 64, 5))
-    got = np.asarray(jax.jit(point_ops.farthest_point_sample, static_argnums=(1, 2))(pts, 64, 5))
-    np.testing.assert_array_equal(got, want)
+    for fps in (point_ops.farthest_point_sample, point_ops.farthest_point_sample_few_nodes):
+        got = np.asarray(jax.jit(fps, static_argnums=(1, 2))(pts, 64, 5))
+        np.testing.assert_array_equal(got, want)
     centres = np.take_along_axis(pts, want[..., None], axis=1)
     want_knn = np.asarray(ops.knn_indices(centres, pts, 16))
     got_knn = np.asarray(jax.jit(point_ops.knn_indices, static_argnums=2)(centres, pts, 16))
