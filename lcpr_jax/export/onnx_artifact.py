@@ -46,7 +46,9 @@ def export_onnx(fn, spec: DescriptorSpec, path: str | os.PathLike, opset: int = 
     shapes = [("b", *s.shape) for s in spec.inputs]
     # jax2onnx prints plugin debug lines and onnx_ir warns about untyped shape constants;
     # neither says anything about the result, which the parity tests check.
+    # Its plugin scan also warns, with tracebacks, about dm_pix plugins this jax cannot load.
     logging.getLogger("onnx_ir").setLevel(logging.ERROR)
+    logging.getLogger("jax2onnx.plugins.plugin_system").setLevel(logging.ERROR)
     quiet = contextlib.redirect_stdout(io.StringIO())
     with exportable_point_ops("onnx"), _flax_max_pool_unpatched(), quiet:
         model = to_onnx(
