@@ -28,6 +28,11 @@ def clean_points(points: np.ndarray, max_range: float = 0.0) -> np.ndarray:
     return xyz[keep]
 
 
+# The resampling seed of every online frame (loop detector, export): the same scan always
+# gives the same descriptor.
+RESAMPLE_SEED = 0
+
+
 def resample_points(
     points: np.ndarray,
     num_points: int,
