@@ -220,6 +220,13 @@ def _model_config(size: str) -> ml_collections.ConfigDict:
     m.vlad_groups = 8
     m.vlad_clusters = 64
     m.vlad_output_dim = 256
+    # Training details of the layers (lcpr_jax/models/init.py), for LCPR and the baselines.
+    # BatchNorm running-statistics momentum in Flax's convention: 0.9 is PyTorch's default
+    # 0.1, what the paper's authors (PyTorch) ran; Flax's own default is 0.99.
+    m.bn_momentum = 0.9
+    # Dense/Conv initialisers: "torch" (U(+-1/sqrt(fan_in)) weights and biases, PyTorch's
+    # default, the paper's) or "flax" (lecun normal, zero bias).
+    m.init = "torch" if size == "paper" else "flax"
     if size == "tiny":
         m.conv_channels = 8
         m.token_dim = 64
@@ -276,7 +283,8 @@ def _data_config(size: str) -> ml_collections.ConfigDict:
     d.d_pos = 5.0
     d.d_neg = 50.0
     d.time_exclusion_s = 10.0  # same-sequence positives closer in time are skipped
-    d.num_negatives = 2
+    # The paper trains on (query, positive, negative) triplets: one negative a tuple.
+    d.num_negatives = 1 if size == "paper" else 2
     # No revisit positive for a query: use its neighbours within d_pos closer in time.
     d.neighbour_positives = True
     # Sequences share one world frame (NCLT sessions, seasons): mine tuples across them.
@@ -314,7 +322,9 @@ def _train_config(size: str) -> ml_collections.ConfigDict:
     t.batch_size = 16  # tuples per step, global over all devices
     t.num_epochs = 100
     t.max_steps = 0  # 0: num_epochs decides
-    t.loss = "lazy_triplet"  # triplet | lazy_triplet | batch_hard
+    # The paper's loss is the plain triplet; the demo and tiny sizes train on the lazy
+    # triplet over 2 negatives (README, Train: what each setting is and why).
+    t.loss = "triplet" if size == "paper" else "lazy_triplet"  # | batch_hard
     t.margin = 0.5
     # Weight of one extra loss per branch descriptor (models with `descriptor_and_branches`,
     # i.e. late_fusion); 0 trains on the global descriptor alone.

@@ -11,6 +11,7 @@ from lcpr_jax.models.baselines.build import (
     baseline_descriptor_dim,
     build_baseline,
 )
+from lcpr_jax.models.init import training_fields
 from lcpr_jax.models.lcpr import BRANCHES, FUSION_STAGES, LCPRNet
 
 
@@ -72,6 +73,7 @@ def _build_lcpr(model_config, axis_name: str | None) -> LCPRNet:
         vlad_clusters=int(m.vlad_clusters),
         vlad_output_dim=int(m.vlad_output_dim),
         axis_name=axis_name,
+        **training_fields(m),
     )
 
 

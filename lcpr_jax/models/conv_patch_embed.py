@@ -3,6 +3,8 @@
 import flax.linen as nn
 import jax
 
+from lcpr_jax.models.init import layer_init
+
 
 class ConvPatchEmbed(nn.Module):
     """Image -> patch tokens (paper III-A.1; no position embedding).
@@ -12,12 +14,16 @@ class ConvPatchEmbed(nn.Module):
       patch_size: P, side of the non-overlapping patches of the stride-2 feature map.
       token_dim: D, width of the output tokens.
       axis_name: passed to every BatchNorm for cross-replica statistics.
+      bn_momentum: running-statistics momentum of every BatchNorm (Flax convention).
+      init_scheme: "flax" or "torch" initialisers (lcpr_jax.models.init).
     """
 
     channels: int = 16
     patch_size: int = 8
     token_dim: int = 256
     axis_name: str | None = None
+    bn_momentum: float = 0.9
+    init_scheme: str = "flax"
 
     @nn.compact
     def __call__(self, images: jax.Array, train: bool = False) -> jax.Array:
@@ -32,9 +38,13 @@ class ConvPatchEmbed(nn.Module):
                 padding=((1, 1), (1, 1)),
                 use_bias=False,
                 name=f"conv{i}",
+                **layer_init(self.init_scheme, 9 * x.shape[-1]),
             )(x)
             x = nn.BatchNorm(
-                use_running_average=not train, axis_name=self.axis_name, name=f"bn{i}"
+                use_running_average=not train,
+                momentum=self.bn_momentum,
+                axis_name=self.axis_name,
+                name=f"bn{i}",
             )(x)
             x = nn.relu(x)
         b, h, w, c = x.shape
@@ -44,7 +54,7 @@ class ConvPatchEmbed(nn.Module):
         # [B, h/P, P, w/P, P, C] -> [B, h/P, w/P, P, P, C]: each patch flattened row-major.
         x = x.reshape(b, h // p, p, w // p, p, c).transpose(0, 1, 3, 2, 4, 5)
         x = x.reshape(b, (h // p) * (w // p), p * p * c)
-        return nn.Dense(self.token_dim, name="proj")(x)
+        return nn.Dense(self.token_dim, name="proj", **layer_init(self.init_scheme, x.shape[-1]))(x)
 
 
 def num_patches(image_size, patch_size: int) -> int:

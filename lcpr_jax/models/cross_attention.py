@@ -4,6 +4,7 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
+from lcpr_jax.models.init import layer_init
 from lcpr_jax.models.transformer import attend, split_heads
 
 
@@ -16,15 +17,17 @@ class CrossAttention(nn.Module):
 
     dim: int
     num_heads: int = 4
+    init_scheme: str = "flax"  # lcpr_jax.models.init
 
     @nn.compact
     def __call__(self, x: jax.Array, other: jax.Array) -> jax.Array:
         """x `[B, T, D]`, other `[B, S, D]` -> `[B, T, D]`."""
-        w_qk = nn.Dense(self.dim, name="qk")
+        init = layer_init(self.init_scheme, self.dim)
+        w_qk = nn.Dense(self.dim, name="qk", **init)
         q = split_heads(w_qk(x), self.num_heads)
         k = split_heads(w_qk(other), self.num_heads)
-        v = split_heads(nn.Dense(self.dim, name="value")(other), self.num_heads)
-        return nn.Dense(self.dim, name="out")(attend(q, k, v))
+        v = split_heads(nn.Dense(self.dim, name="value", **init)(other), self.num_heads)
+        return nn.Dense(self.dim, name="out", **init)(attend(q, k, v))
 
 
 class InteractionBlock(nn.Module):
@@ -34,14 +37,24 @@ class InteractionBlock(nn.Module):
     num_heads: int = 4
     mlp_ratio: int = 4
     dropout: float = 0.0
+    init_scheme: str = "flax"  # lcpr_jax.models.init
 
     @nn.compact
     def __call__(self, x: jax.Array, other: jax.Array, train: bool = False) -> jax.Array:
-        attended = CrossAttention(self.dim, self.num_heads, name="cross_attn")(x, other)
+        attended = CrossAttention(self.dim, self.num_heads, self.init_scheme, name="cross_attn")(
+            x, other
+        )
         h = jnp.concatenate([attended, x], axis=-1)
-        h = nn.gelu(nn.Dense(self.mlp_ratio * self.dim, name="fc1")(h), approximate=False)
+        h = nn.gelu(
+            nn.Dense(
+                self.mlp_ratio * self.dim, name="fc1", **layer_init(self.init_scheme, 2 * self.dim)
+            )(h),
+            approximate=False,
+        )
         h = nn.Dropout(self.dropout, deterministic=not train)(h)
-        h = nn.Dense(self.dim, name="fc2")(h)
+        h = nn.Dense(
+            self.dim, name="fc2", **layer_init(self.init_scheme, self.mlp_ratio * self.dim)
+        )(h)
         return x + nn.Dropout(self.dropout, deterministic=not train)(h)
 
 
@@ -52,14 +65,25 @@ class SequenceInteraction(nn.Module):
     num_heads: int = 4
     mlp_ratio: int = 4
     dropout: float = 0.0
+    init_scheme: str = "flax"  # lcpr_jax.models.init
 
     @nn.compact
     def __call__(self, image_tokens: jax.Array, point_tokens: jax.Array, train: bool = False):
         """`[B, Ti, D]`, `[B, Tp, D]` -> the same shapes, each informed by the other modality."""
         new_image = InteractionBlock(
-            self.dim, self.num_heads, self.mlp_ratio, self.dropout, name="image_to_points"
+            self.dim,
+            self.num_heads,
+            self.mlp_ratio,
+            self.dropout,
+            self.init_scheme,
+            name="image_to_points",
         )(image_tokens, point_tokens, train)
         new_points = InteractionBlock(
-            self.dim, self.num_heads, self.mlp_ratio, self.dropout, name="points_to_image"
+            self.dim,
+            self.num_heads,
+            self.mlp_ratio,
+            self.dropout,
+            self.init_scheme,
+            name="points_to_image",
         )(point_tokens, image_tokens, train)
         return new_image, new_points

@@ -4,6 +4,8 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
+from lcpr_jax.models.init import layer_init
+
 
 class DepthwiseConv1D(nn.Module):
     """Per-channel conv along tokens, "same" zero padding; `kernel` `[K, 1, C]` as nn.Conv's.
@@ -13,13 +15,17 @@ class DepthwiseConv1D(nn.Module):
     """
 
     kernel_size: int = 3
+    init_scheme: str = "flax"  # lcpr_jax.models.init
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
         """`[B, T, C]` -> `[B, T, C]`."""
         k, channels, t = self.kernel_size, x.shape[-1], x.shape[1]
-        kernel = self.param("kernel", nn.initializers.lecun_normal(), (k, 1, channels))
-        bias = self.param("bias", nn.initializers.zeros, (channels,))
+        # One input channel per group: fan_in = k, as torch.nn.Conv1d(groups=channels).
+        init = layer_init(self.init_scheme, k)
+        kernel_init = init.get("kernel_init", nn.initializers.lecun_normal())
+        kernel = self.param("kernel", kernel_init, (k, 1, channels))
+        bias = self.param("bias", init.get("bias_init", nn.initializers.zeros), (channels,))
         pad = k // 2
         padded = jnp.pad(x, ((0, 0), (pad, k - 1 - pad), (0, 0)))
         out = bias + sum(padded[:, i : i + t] * kernel[i, 0] for i in range(k))
@@ -39,6 +45,8 @@ class IRFFN(nn.Module):
     expansion: int = 4
     kernel_size: int = 3
     axis_name: str | None = None
+    bn_momentum: float = 0.9  # BatchNorm running statistics, Flax convention
+    init_scheme: str = "flax"  # lcpr_jax.models.init
 
     @nn.compact
     def __call__(self, x: jax.Array, train: bool = False) -> jax.Array:
@@ -46,10 +54,24 @@ class IRFFN(nn.Module):
         hidden = self.expansion * self.dim
 
         def bn(name):
-            return nn.BatchNorm(use_running_average=not train, axis_name=self.axis_name, name=name)
+            return nn.BatchNorm(
+                use_running_average=not train,
+                momentum=self.bn_momentum,
+                axis_name=self.axis_name,
+                name=name,
+            )
 
-        h = bn("bn1")(nn.gelu(nn.Dense(hidden, name="fc1")(x), approximate=False))
-        conv = DepthwiseConv1D(self.kernel_size, name="dwconv")
+        h = bn("bn1")(
+            nn.gelu(
+                nn.Dense(hidden, name="fc1", **layer_init(self.init_scheme, self.dim))(x),
+                approximate=False,
+            )
+        )
+        conv = DepthwiseConv1D(self.kernel_size, self.init_scheme, name="dwconv")
         h = bn("bn2")(nn.gelu(h + conv(h), approximate=False))
-        h = bn("bn3")(nn.Dense(self.dim, use_bias=False, name="fc2")(h))
+        h = bn("bn3")(
+            nn.Dense(self.dim, use_bias=False, name="fc2", **layer_init(self.init_scheme, hidden))(
+                h
+            )
+        )
         return x + h

@@ -45,12 +45,19 @@ class LCPRNet(nn.Module):
     vlad_clusters: int = 64
     vlad_output_dim: int = 256
     axis_name: str | None = None
+    bn_momentum: float = 0.9  # every BatchNorm's running statistics, Flax convention
+    init_scheme: str = "flax"  # Dense/Conv initialisers: "flax" | "torch" (models/init.py)
 
     def setup(self):
         use_image = any(b in self.branches for b in ("image", "fusion"))
         use_points = any(b in self.branches for b in ("points", "fusion"))
         encoder = lambda: TransformerEncoder(  # noqa: E731
-            self.token_dim, self.num_heads, self.depth, self.mlp_ratio, self.dropout
+            self.token_dim,
+            self.num_heads,
+            self.depth,
+            self.mlp_ratio,
+            self.dropout,
+            init_scheme=self.init_scheme,
         )
         vlad = lambda: NeXtVLAD(  # noqa: E731
             self.vlad_expansion,
@@ -58,10 +65,17 @@ class LCPRNet(nn.Module):
             self.vlad_clusters,
             self.vlad_output_dim,
             self.axis_name,
+            self.bn_momentum,
+            self.init_scheme,
         )
         if use_image:
             self.image_embed = ConvPatchEmbed(
-                self.conv_channels, self.patch_size, self.token_dim, self.axis_name
+                self.conv_channels,
+                self.patch_size,
+                self.token_dim,
+                self.axis_name,
+                self.bn_momentum,
+                self.init_scheme,
             )
             self.image_encoder = encoder()
         if use_points:
@@ -74,10 +88,20 @@ class LCPRNet(nn.Module):
         if "fusion" in self.branches:
             if self.interaction:
                 self.interaction_stage = SequenceInteraction(
-                    self.token_dim, self.num_heads, self.mlp_ratio, self.dropout
+                    self.token_dim,
+                    self.num_heads,
+                    self.mlp_ratio,
+                    self.dropout,
+                    init_scheme=self.init_scheme,
                 )
             if self.fusion_stage == "irffn":
-                self.fusion = IRFFN(self.token_dim, self.mlp_ratio, axis_name=self.axis_name)
+                self.fusion = IRFFN(
+                    self.token_dim,
+                    self.mlp_ratio,
+                    axis_name=self.axis_name,
+                    bn_momentum=self.bn_momentum,
+                    init_scheme=self.init_scheme,
+                )
             self.fusion_vlad = vlad()
 
     def __call__(self, images: jax.Array, points: jax.Array, train: bool = False) -> jax.Array:

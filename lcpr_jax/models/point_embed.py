@@ -6,6 +6,7 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
+from lcpr_jax.models.init import layer_init
 from lcpr_jax.ops import farthest_point_sample, gather_points, knn_indices
 
 
@@ -23,6 +24,8 @@ class SampleAndGroup(nn.Module):
     dims: Sequence[int]
     start_index: int = 0
     axis_name: str | None = None
+    bn_momentum: float = 0.9  # BatchNorm running statistics, Flax convention
+    init_scheme: str = "flax"  # lcpr_jax.models.init
 
     @nn.compact
     def __call__(self, xyz: jax.Array, features: jax.Array, train: bool = False):
@@ -31,15 +34,20 @@ class SampleAndGroup(nn.Module):
         centres = gather_points(xyz, centre_idx)
         nbr_idx = knn_indices(centres, xyz, self.num_neighbours)  # [B, S, k]
         # Kernel rows: features first, then coordinates, as the concatenated input.
-        projected = nn.Dense(self.dims[0], use_bias=False, name="fc0")(
-            jnp.concatenate([features, xyz], axis=-1)
-        )  # [B, N, dims[0]]
+        fan_in = features.shape[-1] + 3
+        projected = nn.Dense(
+            self.dims[0], use_bias=False, name="fc0", **layer_init(self.init_scheme, fan_in)
+        )(jnp.concatenate([features, xyz], axis=-1))  # [B, N, dims[0]]
         h = gather_points(projected, nbr_idx) - gather_points(projected, centre_idx)[:, :, None, :]
         for i, dim in enumerate(self.dims):
             if i > 0:
-                h = nn.Dense(dim, use_bias=False, name=f"fc{i}")(h)
+                init = layer_init(self.init_scheme, self.dims[i - 1])
+                h = nn.Dense(dim, use_bias=False, name=f"fc{i}", **init)(h)
             h = nn.BatchNorm(
-                use_running_average=not train, axis_name=self.axis_name, name=f"bn{i}"
+                use_running_average=not train,
+                momentum=self.bn_momentum,
+                axis_name=self.axis_name,
+                name=f"bn{i}",
             )(h)
             h = nn.relu(h)
         return centres, jnp.max(h, axis=2)
@@ -66,11 +74,14 @@ class PointEmbed(nn.Module):
     token_dim: int = 256
     fps_start_index: int = 0
     axis_name: str | None = None
+    bn_momentum: float = 0.9  # BatchNorm running statistics, Flax convention
+    init_scheme: str = "flax"  # lcpr_jax.models.init
 
     @classmethod
     def from_fields(cls, owner: nn.Module) -> "PointEmbed":
         """The PointEmbed of a network that declares the same point fields (point_mlp_dims,
-        num_centres, num_neighbours, stage_dims, token_dim, fps_start_index, axis_name),
+        num_centres, num_neighbours, stage_dims, token_dim, fps_start_index, axis_name,
+        bn_momentum, init_scheme),
         e.g. LCPRNet and the late_fusion baseline; call it in the owner's `setup`."""
         return cls(
             tuple(owner.point_mlp_dims),
@@ -80,6 +91,8 @@ class PointEmbed(nn.Module):
             owner.token_dim,
             owner.fps_start_index,
             owner.axis_name,
+            owner.bn_momentum,
+            owner.init_scheme,
         )
 
     @nn.compact
@@ -87,9 +100,13 @@ class PointEmbed(nn.Module):
         """float32 `[B, N, 3]` -> (tokens `[B, S2, D]`, centres `[B, S2, 3]`), in FPS order."""
         f = points
         for i, dim in enumerate(self.mlp_dims):
-            f = nn.Dense(dim, use_bias=False, name=f"mlp{i}")(f)
+            init = layer_init(self.init_scheme, f.shape[-1])
+            f = nn.Dense(dim, use_bias=False, name=f"mlp{i}", **init)(f)
             f = nn.BatchNorm(
-                use_running_average=not train, axis_name=self.axis_name, name=f"bn{i}"
+                use_running_average=not train,
+                momentum=self.bn_momentum,
+                axis_name=self.axis_name,
+                name=f"bn{i}",
             )(f)
             f = nn.relu(f)
         xyz = points
@@ -100,9 +117,11 @@ class PointEmbed(nn.Module):
                 tuple(dims),
                 self.fps_start_index,
                 self.axis_name,
+                self.bn_momentum,
+                self.init_scheme,
                 name=f"stage{s}",
             )(xyz, f, train)
-        tokens = f + nn.Dense(self.token_dim, name="pos")(xyz)
+        tokens = f + nn.Dense(self.token_dim, name="pos", **layer_init(self.init_scheme, 3))(xyz)
         return tokens, xyz
 
 

@@ -3,6 +3,8 @@
 import flax.linen as nn
 import jax
 
+from lcpr_jax.models.init import layer_init
+
 LN_EPS = 1e-6
 
 
@@ -25,15 +27,19 @@ class SelfAttention(nn.Module):
 
     dim: int
     num_heads: int = 4
+    init_scheme: str = "flax"  # lcpr_jax.models.init
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
         """`[B, T, D]` -> `[B, T, D]`."""
-        q = split_heads(nn.Dense(self.dim, name="query")(x), self.num_heads)
+        init = layer_init(self.init_scheme, x.shape[-1])
+        q = split_heads(nn.Dense(self.dim, name="query", **init)(x), self.num_heads)
         # No key bias: q.b_k is the same for every key, so softmax cancels it (zero gradient).
-        k = split_heads(nn.Dense(self.dim, use_bias=False, name="key")(x), self.num_heads)
-        v = split_heads(nn.Dense(self.dim, name="value")(x), self.num_heads)
-        return nn.Dense(self.dim, name="out")(attend(q, k, v))
+        k = split_heads(nn.Dense(self.dim, use_bias=False, name="key", **init)(x), self.num_heads)
+        v = split_heads(nn.Dense(self.dim, name="value", **init)(x), self.num_heads)
+        return nn.Dense(self.dim, name="out", **layer_init(self.init_scheme, self.dim))(
+            attend(q, k, v)
+        )
 
 
 class Mlp(nn.Module):
@@ -42,12 +48,16 @@ class Mlp(nn.Module):
     dim: int
     hidden_dim: int
     dropout: float = 0.0
+    init_scheme: str = "flax"  # lcpr_jax.models.init
 
     @nn.compact
     def __call__(self, x: jax.Array, train: bool = False) -> jax.Array:
-        h = nn.gelu(nn.Dense(self.hidden_dim, name="fc1")(x), approximate=False)
+        h = nn.gelu(
+            nn.Dense(self.hidden_dim, name="fc1", **layer_init(self.init_scheme, x.shape[-1]))(x),
+            approximate=False,
+        )
         h = nn.Dropout(self.dropout, deterministic=not train)(h)
-        return nn.Dense(self.dim, name="fc2")(h)
+        return nn.Dense(self.dim, name="fc2", **layer_init(self.init_scheme, self.hidden_dim))(h)
 
 
 class EncoderLayer(nn.Module):
@@ -57,14 +67,15 @@ class EncoderLayer(nn.Module):
     num_heads: int = 4
     mlp_ratio: int = 4
     dropout: float = 0.0
+    init_scheme: str = "flax"  # lcpr_jax.models.init
 
     @nn.compact
     def __call__(self, x: jax.Array, train: bool = False) -> jax.Array:
-        h = SelfAttention(self.dim, self.num_heads, name="attn")(
+        h = SelfAttention(self.dim, self.num_heads, self.init_scheme, name="attn")(
             nn.LayerNorm(LN_EPS, name="ln1")(x)
         )
         x = x + nn.Dropout(self.dropout, deterministic=not train)(h)
-        h = Mlp(self.dim, self.mlp_ratio * self.dim, self.dropout, name="mlp")(
+        h = Mlp(self.dim, self.mlp_ratio * self.dim, self.dropout, self.init_scheme, name="mlp")(
             nn.LayerNorm(LN_EPS, name="ln2")(x), train
         )
         return x + nn.Dropout(self.dropout, deterministic=not train)(h)
@@ -82,13 +93,19 @@ class TransformerEncoder(nn.Module):
     depth: int = 2
     mlp_ratio: int = 4
     dropout: float = 0.0
+    init_scheme: str = "flax"  # lcpr_jax.models.init
 
     @nn.compact
     def __call__(self, x: jax.Array, train: bool = False) -> jax.Array:
         """`[B, T, D]` -> `[B, T, D]`."""
         for i in range(self.depth):
             x = EncoderLayer(
-                self.dim, self.num_heads, self.mlp_ratio, self.dropout, name=f"layer{i}"
+                self.dim,
+                self.num_heads,
+                self.mlp_ratio,
+                self.dropout,
+                self.init_scheme,
+                name=f"layer{i}",
             )(x, train)
         return nn.LayerNorm(LN_EPS, name="ln_out")(x)
 

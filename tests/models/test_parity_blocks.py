@@ -108,3 +108,58 @@ def test_block_matches_torch(name, train):
     for got, want in zip(out, expected, strict=True):
         assert got.shape == tuple(want.shape)
         np.testing.assert_allclose(got, want.numpy(), **TOL)
+
+
+# Blocks with BatchNorm, built at a given model.bn_momentum (Flax convention) on both sides.
+MOMENTUM_CASES = {
+    "conv_patch_embed": (
+        lambda m: ConvPatchEmbed(8, 4, 32, bn_momentum=m),
+        lambda m: ref.ConvPatchEmbed(8, 4, 32, bn_momentum=m),
+        (IMAGES,),
+    ),
+    "irffn": (
+        lambda m: IRFFN(32, expansion=3, bn_momentum=m),
+        lambda m: ref.IRFFN(32, 3, bn_momentum=m),
+        (OTHER,),
+    ),
+    "nextvlad": (
+        lambda m: NeXtVLAD(expansion=2, groups=4, clusters=8, output_dim=16, bn_momentum=m),
+        lambda m: ref.NeXtVLAD(32, 2, 4, 8, 16, bn_momentum=m),
+        (OTHER,),
+    ),
+}
+
+
+@pytest.mark.parametrize("momentum", [0.9, 0.99])
+@pytest.mark.parametrize("name", sorted(MOMENTUM_CASES))
+def test_running_statistics_after_one_step_match_torch(name, momentum):
+    make, make_ref, inputs = MOMENTUM_CASES[name]
+    block = make(momentum)
+    variables = _variables(block, inputs)
+    with jax.default_matmul_precision("highest"):
+        _, updates = block.apply(variables, *inputs, train=True, mutable=["batch_stats"])
+    module = load_linen_variables(make_ref(momentum), variables).train()
+    counts = {}  # BatchNorm -> values per channel it normalised
+    for layer in updates["batch_stats"]:
+        bn = module.get_submodule(layer)
+        bn.register_forward_hook(
+            lambda mod, args, _out, layer=layer: counts.update(
+                {layer: args[0].numel() // mod.num_features}
+            )
+        )
+    with torch.no_grad():
+        module(*(t(x) for x in inputs))
+    for layer, stats in updates["batch_stats"].items():
+        bn = module.get_submodule(layer)
+        assert bn.momentum == pytest.approx(1 - momentum)
+        old_mean = np.asarray(variables["batch_stats"][layer]["mean"])
+        np.testing.assert_allclose(stats["mean"], bn.running_mean.numpy(), **TOL, err_msg=layer)
+        # The step moved the statistics by (1 - momentum) of the way to the batch's.
+        assert not np.allclose(stats["mean"], old_mean, atol=1e-3 * (1 - momentum)), layer
+        # torch folds in the unbiased batch variance, Flax the biased one (n values a
+        # channel): the same update once the batch variance is rescaled by n / (n - 1).
+        old_var = np.asarray(variables["batch_stats"][layer]["var"])
+        batch_var = (np.asarray(stats["var"]) - momentum * old_var) / (1 - momentum)
+        n = counts[layer]
+        expected = momentum * old_var + (1 - momentum) * batch_var * n / (n - 1)
+        np.testing.assert_allclose(expected, bn.running_var.numpy(), rtol=1e-4, err_msg=layer)

@@ -13,14 +13,15 @@ from torch import nn
 
 LN_EPS = 1e-6
 BN_EPS = 1e-5
-BN_MOMENTUM = 0.01  # torch's momentum is 1 - Flax's (0.99)
+# BatchNorm momentum in Flax's convention (model.bn_momentum); torch's is 1 - this.
+BN_MOMENTUM = 0.9
 
 
 class BatchNormLast(nn.BatchNorm1d):
     """BatchNorm over the last axis of `[..., C]` (statistics over every other axis)."""
 
-    def __init__(self, num_features):
-        super().__init__(num_features, eps=BN_EPS, momentum=BN_MOMENTUM)
+    def __init__(self, num_features, bn_momentum=BN_MOMENTUM):
+        super().__init__(num_features, eps=BN_EPS, momentum=1.0 - bn_momentum)
 
     def forward(self, x):
         shape = x.shape
@@ -63,13 +64,15 @@ def gather(values, idx):
 
 
 class ConvPatchEmbed(nn.Module):
-    def __init__(self, channels, patch_size, token_dim):
+    def __init__(self, channels, patch_size, token_dim, bn_momentum=BN_MOMENTUM):
         super().__init__()
         self.patch_size = patch_size
         for i, cin in enumerate((3, channels, channels)):
             stride = 2 if i == 0 else 1
             self.add_module(f"conv{i}", nn.Conv2d(cin, channels, 3, stride, 1, bias=False))
-            self.add_module(f"bn{i}", nn.BatchNorm2d(channels, eps=BN_EPS, momentum=BN_MOMENTUM))
+            self.add_module(
+                f"bn{i}", nn.BatchNorm2d(channels, eps=BN_EPS, momentum=1.0 - bn_momentum)
+            )
         self.proj = nn.Linear(patch_size * patch_size * channels, token_dim)
 
     def forward(self, images):
@@ -142,12 +145,12 @@ class TransformerEncoder(nn.Module):
 class SampleAndGroup(nn.Module):
     """The plain way: build `[f_q - f_s; p_q - p_s]` for every neighbour, then the MLPs."""
 
-    def __init__(self, in_dim, num_centres, k, dims, start_index):
+    def __init__(self, in_dim, num_centres, k, dims, start_index, bn_momentum=BN_MOMENTUM):
         super().__init__()
         self.num_centres, self.k, self.start_index, self.n = num_centres, k, start_index, len(dims)
         for i, dim in enumerate(dims):
             self.add_module(f"fc{i}", nn.Linear(in_dim + 3 if i == 0 else dims[i - 1], dim, False))
-            self.add_module(f"bn{i}", BatchNormLast(dim))
+            self.add_module(f"bn{i}", BatchNormLast(dim, bn_momentum))
 
     def forward(self, xyz, f):
         centre_idx = farthest_point_sample(xyz, self.num_centres, self.start_index)
@@ -162,16 +165,20 @@ class SampleAndGroup(nn.Module):
 
 
 class PointEmbed(nn.Module):
-    def __init__(self, mlp_dims, num_centres, k, stage_dims, token_dim, start_index):
+    def __init__(
+        self, mlp_dims, num_centres, k, stage_dims, token_dim, start_index, bn_momentum=BN_MOMENTUM
+    ):
         super().__init__()
         self.n_mlp, self.n_stage = len(mlp_dims), len(stage_dims)
         din = 3
         for i, dim in enumerate(mlp_dims):
             self.add_module(f"mlp{i}", nn.Linear(din, dim, bias=False))
-            self.add_module(f"bn{i}", BatchNormLast(dim))
+            self.add_module(f"bn{i}", BatchNormLast(dim, bn_momentum))
             din = dim
         for s, (num, dims) in enumerate(zip(num_centres, stage_dims, strict=True)):
-            self.add_module(f"stage{s}", SampleAndGroup(din, num, k, dims, start_index))
+            self.add_module(
+                f"stage{s}", SampleAndGroup(din, num, k, dims, start_index, bn_momentum)
+            )
             din = dims[-1]
         self.pos = nn.Linear(3, token_dim)
 
@@ -221,7 +228,7 @@ class SequenceInteraction(nn.Module):
 
 
 class IRFFN(nn.Module):
-    def __init__(self, dim, expansion, kernel_size=3):
+    def __init__(self, dim, expansion, kernel_size=3, bn_momentum=BN_MOMENTUM):
         super().__init__()
         hidden = expansion * dim
         self.fc1 = nn.Linear(dim, hidden)
@@ -230,9 +237,9 @@ class IRFFN(nn.Module):
         )
         self.fc2 = nn.Linear(hidden, dim, bias=False)
         self.bn1, self.bn2, self.bn3 = (
-            BatchNormLast(hidden),
-            BatchNormLast(hidden),
-            BatchNormLast(dim),
+            BatchNormLast(hidden, bn_momentum),
+            BatchNormLast(hidden, bn_momentum),
+            BatchNormLast(dim, bn_momentum),
         )
 
     def forward(self, x):
@@ -243,20 +250,20 @@ class IRFFN(nn.Module):
 
 
 class NeXtVLAD(nn.Module):
-    def __init__(self, dim, expansion, groups, clusters, output_dim):
+    def __init__(self, dim, expansion, groups, clusters, output_dim, bn_momentum=BN_MOMENTUM):
         super().__init__()
         wide = expansion * dim
         self.g, self.k, self.sub = groups, clusters, wide // groups
         self.expand = nn.Linear(dim, wide)
         self.group_attention = nn.Linear(wide, groups)
         self.cluster_logits = nn.Linear(wide, groups * clusters, bias=False)
-        self.bn_logits = BatchNormLast(groups * clusters)
+        self.bn_logits = BatchNormLast(groups * clusters, bn_momentum)
         self.centres = nn.Parameter(torch.zeros(self.sub, clusters))
-        self.bn_vlad = BatchNormLast(self.sub * clusters)
+        self.bn_vlad = BatchNormLast(self.sub * clusters, bn_momentum)
         self.reduce = nn.Linear(self.sub * clusters, output_dim, bias=False)
-        self.bn_out = BatchNormLast(output_dim)
+        self.bn_out = BatchNormLast(output_dim, bn_momentum)
         self.gate = nn.Linear(output_dim, output_dim, bias=False)
-        self.bn_gate = BatchNormLast(output_dim)
+        self.bn_gate = BatchNormLast(output_dim, bn_momentum)
 
     def forward(self, x):
         b, t, _ = x.shape
@@ -279,15 +286,20 @@ class LCPRNet(nn.Module):
         super().__init__()
         self.branches = tuple(c["branches"])
         self.interaction, self.fusion_stage = c["interaction"], c["fusion_stage"]
-        d = c["token_dim"]
+        d, bn_momentum = c["token_dim"], c["bn_momentum"]
         enc = lambda: TransformerEncoder(d, c["num_heads"], c["depth"], c["mlp_ratio"])  # noqa: E731
         vlad = lambda: NeXtVLAD(  # noqa: E731
-            d, c["vlad_expansion"], c["vlad_groups"], c["vlad_clusters"], c["vlad_output_dim"]
+            d,
+            c["vlad_expansion"],
+            c["vlad_groups"],
+            c["vlad_clusters"],
+            c["vlad_output_dim"],
+            bn_momentum,
         )
         self.use_image = any(b in self.branches for b in ("image", "fusion"))
         self.use_points = any(b in self.branches for b in ("points", "fusion"))
         if self.use_image:
-            self.image_embed = ConvPatchEmbed(c["conv_channels"], c["patch_size"], d)
+            self.image_embed = ConvPatchEmbed(c["conv_channels"], c["patch_size"], d, bn_momentum)
             self.image_encoder = enc()
         if self.use_points:
             self.point_embed = PointEmbed(
@@ -297,6 +309,7 @@ class LCPRNet(nn.Module):
                 c["stage_dims"],
                 d,
                 c["fps_start_index"],
+                bn_momentum,
             )
             self.point_encoder = enc()
         if "image" in self.branches:
@@ -307,7 +320,7 @@ class LCPRNet(nn.Module):
             if self.interaction:
                 self.interaction_stage = SequenceInteraction(d, c["num_heads"], c["mlp_ratio"])
             if self.fusion_stage == "irffn":
-                self.fusion = IRFFN(d, c["mlp_ratio"])
+                self.fusion = IRFFN(d, c["mlp_ratio"], bn_momentum=bn_momentum)
             self.fusion_vlad = vlad()
 
     def branch_raw(self, images, points):
@@ -347,7 +360,7 @@ def model_fields(model_config) -> dict:
     keys = (
         "branches conv_channels patch_size token_dim num_heads depth mlp_ratio point_mlp_dims "
         "num_centres num_neighbours stage_dims fps_start_index interaction fusion_stage "
-        "vlad_expansion vlad_groups vlad_clusters vlad_output_dim"
+        "vlad_expansion vlad_groups vlad_clusters vlad_output_dim bn_momentum"
     ).split()
     c = {k: model_config[k] for k in keys}
     c["stage_dims"] = tuple(tuple(d) for d in c["stage_dims"])

@@ -11,6 +11,7 @@ from lcpr_jax.models.baselines.netvlad import NetVLADImage
 from lcpr_jax.models.baselines.overlap_transformer import OverlapTransformer
 from lcpr_jax.models.baselines.pointnetvlad import PointNetVLAD
 from lcpr_jax.models.baselines.projection_fusion import ProjectionFusion
+from lcpr_jax.models.init import training_fields
 
 BASELINE_CLASSES: dict[str, type[nn.Module]] = {
     "netvlad": NetVLADImage,
@@ -37,7 +38,9 @@ def build_baseline(model_config, axis_name: str | None = None) -> nn.Module:
     if name not in BASELINE_CLASSES:
         raise ConfigError(f"model.name={name!r}: expected one of {sorted(BASELINE_CLASSES)}")
     cls = BASELINE_CLASSES[name]
-    fields = {f.name for f in dataclasses.fields(cls)} - {"parent", "name", "axis_name"}
+    # axis_name and the training fields come from config.model, not model.baseline.
+    shared = {"parent", "name", "axis_name", "bn_momentum", "init_scheme"}
+    fields = {f.name for f in dataclasses.fields(cls)} - shared
     given = dict(model_config.get("baseline", None) or {})
     unknown = sorted(set(given) - fields)
     if unknown:
@@ -45,7 +48,11 @@ def build_baseline(model_config, axis_name: str | None = None) -> nn.Module:
             f"model.baseline has {unknown} which {cls.__name__} ({name}) does not take: "
             f"expected keys among {sorted(fields)}"
         )
-    return cls(**{k: _frozen(v) for k, v in given.items()}, axis_name=axis_name)
+    return cls(
+        **{k: _frozen(v) for k, v in given.items()},
+        axis_name=axis_name,
+        **training_fields(model_config),
+    )
 
 
 def baseline_descriptor_dim(model_config) -> int:

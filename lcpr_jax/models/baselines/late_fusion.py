@@ -9,6 +9,7 @@ import jax.numpy as jnp
 
 from lcpr_jax.models.baselines.image_cnn import ImageCNN
 from lcpr_jax.models.baselines.pooling import GeM, l2_normalize
+from lcpr_jax.models.init import layer_init
 from lcpr_jax.models.point_embed import PointEmbed
 
 
@@ -32,6 +33,8 @@ class LateFusion(nn.Module):
     fps_start_index: int = 0
     point_dim: int = 256
     axis_name: str | None = None
+    bn_momentum: float = 0.9  # BatchNorm running statistics, Flax convention
+    init_scheme: str = "flax"  # lcpr_jax.models.init
 
     def setup(self):
         self.image_cnn = ImageCNN(
@@ -40,11 +43,15 @@ class LateFusion(nn.Module):
             self.blocks_per_stage,
             self.image_dim,
             self.axis_name,
+            self.bn_momentum,
+            self.init_scheme,
         )
         self.image_gem = GeM()
         self.point_embed = PointEmbed.from_fields(self)
-        self.point_proj = nn.Dense(self.point_dim, use_bias=False)
-        self.point_bn = nn.BatchNorm(axis_name=self.axis_name)
+        self.point_proj = nn.Dense(
+            self.point_dim, use_bias=False, **layer_init(self.init_scheme, self.token_dim)
+        )
+        self.point_bn = nn.BatchNorm(momentum=self.bn_momentum, axis_name=self.axis_name)
         self.point_gem = GeM()
 
     def __call__(self, images: jax.Array, points: jax.Array, train: bool = False) -> jax.Array:

@@ -7,6 +7,7 @@ import jax
 import jax.numpy as jnp
 
 from lcpr_jax.models.baselines.pooling import ContextGating, l2_normalize
+from lcpr_jax.models.init import layer_init
 
 # VGG-16 conv1-conv5: convolution widths per block; max pooling after blocks 1-4.
 VGG16_WIDTHS = ((64, 64), (128, 128), (256, 256, 256), (512, 512, 512), (512, 512, 512))
@@ -33,14 +34,24 @@ class NetVLAD(nn.Module):
     gating: bool = True
     batch_norm: bool = True
     axis_name: str | None = None
+    bn_momentum: float = 0.9  # BatchNorm running statistics, Flax convention
+    init_scheme: str = "flax"  # lcpr_jax.models.init
 
     @nn.compact
     def __call__(self, x: jax.Array, train: bool = False) -> jax.Array:
         dim = x.shape[-1]
-        logits = nn.Dense(self.num_clusters, use_bias=not self.batch_norm, name="assign")(x)
+        logits = nn.Dense(
+            self.num_clusters,
+            use_bias=not self.batch_norm,
+            name="assign",
+            **layer_init(self.init_scheme, dim),
+        )(x)
         if self.batch_norm:
             logits = nn.BatchNorm(
-                use_running_average=not train, axis_name=self.axis_name, name="assign_bn"
+                use_running_average=not train,
+                momentum=self.bn_momentum,
+                axis_name=self.axis_name,
+                name="assign_bn",
             )(logits)
         assign = nn.softmax(logits, axis=-1)  # [B, N, K]
         centres = self.param(
@@ -53,10 +64,18 @@ class NetVLAD(nn.Module):
         if not self.output_dim:
             return vlad
         # NetVLADLoupe normalises the reduction with BatchNorm whatever add_batch_norm says.
-        out = nn.Dense(self.output_dim, use_bias=False, name="reduce")(vlad)
-        out = nn.BatchNorm(use_running_average=not train, axis_name=self.axis_name, name="bn")(out)
+        init = layer_init(self.init_scheme, vlad.shape[-1])
+        out = nn.Dense(self.output_dim, use_bias=False, name="reduce", **init)(vlad)
+        out = nn.BatchNorm(
+            use_running_average=not train,
+            momentum=self.bn_momentum,
+            axis_name=self.axis_name,
+            name="bn",
+        )(out)
         if self.gating:
-            out = ContextGating(self.batch_norm, self.axis_name, name="gating")(out, train)
+            out = ContextGating(
+                self.batch_norm, self.axis_name, self.bn_momentum, self.init_scheme, name="gating"
+            )(out, train)
         return out
 
 
@@ -71,6 +90,8 @@ class VGGBackbone(nn.Module):
     widths: Sequence[Sequence[int]] = VGG16_WIDTHS
     batch_norm: bool = True
     axis_name: str | None = None
+    bn_momentum: float = 0.9  # BatchNorm running statistics, Flax convention
+    init_scheme: str = "flax"  # lcpr_jax.models.init
 
     @nn.compact
     def __call__(self, images: jax.Array, train: bool = False) -> jax.Array:
@@ -80,11 +101,16 @@ class VGGBackbone(nn.Module):
                 x = nn.max_pool(x, (2, 2), strides=(2, 2))
             for c, width in enumerate(block):
                 x = nn.Conv(
-                    width, (3, 3), use_bias=not self.batch_norm, name=f"conv{b + 1}_{c + 1}"
+                    width,
+                    (3, 3),
+                    use_bias=not self.batch_norm,
+                    name=f"conv{b + 1}_{c + 1}",
+                    **layer_init(self.init_scheme, 9 * x.shape[-1]),
                 )(x)
                 if self.batch_norm:
                     x = nn.BatchNorm(
                         use_running_average=not train,
+                        momentum=self.bn_momentum,
                         axis_name=self.axis_name,
                         name=f"bn{b + 1}_{c + 1}",
                     )(x)
@@ -106,15 +132,21 @@ class NetVLADImage(nn.Module):
     num_clusters: int = 64
     output_dim: int = 256
     axis_name: str | None = None
+    bn_momentum: float = 0.9  # BatchNorm running statistics, Flax convention
+    init_scheme: str = "flax"  # lcpr_jax.models.init
 
     def setup(self):
-        self.backbone = VGGBackbone(self.widths, self.batch_norm, self.axis_name)
+        self.backbone = VGGBackbone(
+            self.widths, self.batch_norm, self.axis_name, self.bn_momentum, self.init_scheme
+        )
         self.vlad = NetVLAD(
             self.num_clusters,
             self.output_dim,
             gating=False,
             batch_norm=False,
             axis_name=self.axis_name,
+            bn_momentum=self.bn_momentum,
+            init_scheme=self.init_scheme,
         )
 
     def __call__(self, images: jax.Array, points: jax.Array, train: bool = False) -> jax.Array:

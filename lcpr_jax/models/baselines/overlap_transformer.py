@@ -10,6 +10,7 @@ import jax.numpy as jnp
 from lcpr_jax.baselines.range_image import project_jnp
 from lcpr_jax.models.baselines.netvlad import NetVLAD
 from lcpr_jax.models.baselines.pooling import l2_normalize
+from lcpr_jax.models.init import layer_init
 
 
 class EncoderLayer(nn.Module):
@@ -21,13 +22,16 @@ class EncoderLayer(nn.Module):
 
     num_heads: int = 4
     mlp_dim: int = 1024
+    init_scheme: str = "flax"  # lcpr_jax.models.init
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
         h = nn.MultiHeadDotProductAttention(num_heads=self.num_heads, name="attn")(x, x)
         x = nn.LayerNorm(epsilon=1e-5, name="ln1")(x + h)
-        h = nn.Dense(self.mlp_dim, name="fc1")(x)
-        h = nn.Dense(x.shape[-1], name="fc2")(nn.relu(h))
+        # The attention keeps Flax's init (torch's nn.MultiheadAttention has its own, xavier).
+        h = nn.Dense(self.mlp_dim, name="fc1", **layer_init(self.init_scheme, x.shape[-1]))(x)
+        init = layer_init(self.init_scheme, self.mlp_dim)
+        h = nn.Dense(x.shape[-1], name="fc2", **init)(nn.relu(h))
         return nn.LayerNorm(epsilon=1e-5, name="ln2")(x + h)
 
 
@@ -64,6 +68,8 @@ class OverlapTransformer(nn.Module):
     num_clusters: int = 64
     output_dim: int = 256
     axis_name: str | None = None
+    bn_momentum: float = 0.9  # BatchNorm running statistics, Flax convention
+    init_scheme: str = "flax"  # lcpr_jax.models.init
 
     def range_image(self, points: jax.Array) -> jax.Array:
         """float32 `[B, N, 3]` scaled points -> `[B, height, width]` range in metres, -1 empty."""
@@ -110,17 +116,29 @@ class OverlapTransformer(nn.Module):
                 padding=((k // 2, (k - 1) // 2), (0, 0)),
                 use_bias=False,
                 name=f"conv{i}",
+                **layer_init(self.init_scheme, k * x.shape[-1]),
             )(x)
             x = nn.BatchNorm(
-                use_running_average=not train, axis_name=self.axis_name, name=f"bn{i}"
+                use_running_average=not train,
+                momentum=self.bn_momentum,
+                axis_name=self.axis_name,
+                name=f"bn{i}",
             )(x)
             x = nn.relu(x)
         tokens = jnp.max(x, axis=1)  # [B, W, C]
-        tokens = nn.relu(nn.Dense(self.token_dim, use_bias=False, name="proj")(tokens))
+        tokens = nn.relu(
+            nn.Dense(
+                self.token_dim,
+                use_bias=False,
+                name="proj",
+                **layer_init(self.init_scheme, tokens.shape[-1]),
+            )(tokens)
+        )
         h = tokens
         for i in range(self.depth):
-            h = EncoderLayer(self.num_heads, self.mlp_dim, name=f"encoder{i}")(h)
-        feats = nn.Dense(self.vlad_input_dim, use_bias=False, name="fuse")(
+            h = EncoderLayer(self.num_heads, self.mlp_dim, self.init_scheme, name=f"encoder{i}")(h)
+        init = layer_init(self.init_scheme, 2 * self.token_dim)
+        feats = nn.Dense(self.vlad_input_dim, use_bias=False, name="fuse", **init)(
             jnp.concatenate([tokens, h], axis=-1)
         )
         feats = l2_normalize(nn.relu(feats))
@@ -130,6 +148,8 @@ class OverlapTransformer(nn.Module):
             gating=True,
             batch_norm=False,
             axis_name=self.axis_name,
+            bn_momentum=self.bn_momentum,
+            init_scheme=self.init_scheme,
             name="vlad",
         )(feats, train)
         return {"points": l2_normalize(desc)}

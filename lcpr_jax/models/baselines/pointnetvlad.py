@@ -8,6 +8,7 @@ import jax.numpy as jnp
 
 from lcpr_jax.models.baselines.netvlad import NetVLAD
 from lcpr_jax.models.baselines.pooling import l2_normalize
+from lcpr_jax.models.init import layer_init
 
 
 class SharedMLP(nn.Module):
@@ -16,13 +17,19 @@ class SharedMLP(nn.Module):
     dims: Sequence[int]
     last_relu: bool = True
     axis_name: str | None = None
+    bn_momentum: float = 0.9  # BatchNorm running statistics, Flax convention
+    init_scheme: str = "flax"  # lcpr_jax.models.init
 
     @nn.compact
     def __call__(self, x: jax.Array, train: bool = False) -> jax.Array:
         for i, dim in enumerate(self.dims):
-            x = nn.Dense(dim, use_bias=False, name=f"fc{i}")(x)
+            init = layer_init(self.init_scheme, x.shape[-1])
+            x = nn.Dense(dim, use_bias=False, name=f"fc{i}", **init)(x)
             x = nn.BatchNorm(
-                use_running_average=not train, axis_name=self.axis_name, name=f"bn{i}"
+                use_running_average=not train,
+                momentum=self.bn_momentum,
+                axis_name=self.axis_name,
+                name=f"bn{i}",
             )(x)
             if self.last_relu or i < len(self.dims) - 1:
                 x = nn.relu(x)
@@ -39,15 +46,27 @@ class TNet(nn.Module):
     k: int
     dims: Sequence[int] = (64, 128, 1024, 512, 256)
     axis_name: str | None = None
+    bn_momentum: float = 0.9  # BatchNorm running statistics, Flax convention
+    init_scheme: str = "flax"  # lcpr_jax.models.init
 
     @nn.compact
     def __call__(self, x: jax.Array, train: bool = False) -> jax.Array:
-        h = SharedMLP(self.dims[:3], axis_name=self.axis_name, name="mlp")(x, train)
+        h = SharedMLP(
+            self.dims[:3],
+            axis_name=self.axis_name,
+            bn_momentum=self.bn_momentum,
+            init_scheme=self.init_scheme,
+            name="mlp",
+        )(x, train)
         h = jnp.max(h, axis=1)
         for i, dim in enumerate(self.dims[3:]):
-            h = nn.Dense(dim, use_bias=False, name=f"fc{i}")(h)
+            init = layer_init(self.init_scheme, h.shape[-1])
+            h = nn.Dense(dim, use_bias=False, name=f"fc{i}", **init)(h)
             h = nn.BatchNorm(
-                use_running_average=not train, axis_name=self.axis_name, name=f"bn{i}"
+                use_running_average=not train,
+                momentum=self.bn_momentum,
+                axis_name=self.axis_name,
+                name=f"bn{i}",
             )(h)
             h = nn.relu(h)
         # Zero-initialised last layer: training starts from the identity transform.
@@ -75,17 +94,22 @@ class PointNetVLAD(nn.Module):
     num_clusters: int = 64
     output_dim: int = 256
     axis_name: str | None = None
+    bn_momentum: float = 0.9  # BatchNorm running statistics, Flax convention
+    init_scheme: str = "flax"  # lcpr_jax.models.init
 
     def setup(self):
+        fields = dict(bn_momentum=self.bn_momentum, init_scheme=self.init_scheme)
         if self.input_transform:
-            self.tnet_input = TNet(3, self.tnet_dims, self.axis_name)
+            self.tnet_input = TNet(3, self.tnet_dims, self.axis_name, **fields)
         if self.feature_transform:
-            self.tnet_feature = TNet(self.mlp_dims[1], self.tnet_dims, self.axis_name)
-        self.mlp1 = SharedMLP(self.mlp_dims[:2], axis_name=self.axis_name)
+            self.tnet_feature = TNet(self.mlp_dims[1], self.tnet_dims, self.axis_name, **fields)
+        self.mlp1 = SharedMLP(self.mlp_dims[:2], axis_name=self.axis_name, **fields)
         # PointNetVLAD's last layer has BatchNorm but no ReLU before NetVLAD.
-        self.mlp2 = SharedMLP(self.mlp_dims[2:], last_relu=False, axis_name=self.axis_name)
+        self.mlp2 = SharedMLP(
+            self.mlp_dims[2:], last_relu=False, axis_name=self.axis_name, **fields
+        )
         self.vlad = NetVLAD(
-            self.num_clusters, self.output_dim, gating=True, axis_name=self.axis_name
+            self.num_clusters, self.output_dim, gating=True, axis_name=self.axis_name, **fields
         )
 
     def __call__(self, images: jax.Array, points: jax.Array, train: bool = False) -> jax.Array:

@@ -4,6 +4,8 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
+from lcpr_jax.models.init import layer_init
+
 
 def l2_normalize(x: jax.Array, axis: int = -1, eps: float = 1e-12) -> jax.Array:
     """x / max(||x||, eps) along `axis` (as torch.nn.functional.normalize)."""
@@ -33,12 +35,18 @@ class ContextGating(nn.Module):
 
     batch_norm: bool = True
     axis_name: str | None = None
+    bn_momentum: float = 0.9  # BatchNorm running statistics, Flax convention
+    init_scheme: str = "flax"  # lcpr_jax.models.init
 
     @nn.compact
     def __call__(self, x: jax.Array, train: bool = False) -> jax.Array:
-        gates = nn.Dense(x.shape[-1], use_bias=not self.batch_norm, name="gate")(x)
+        init = layer_init(self.init_scheme, x.shape[-1])
+        gates = nn.Dense(x.shape[-1], use_bias=not self.batch_norm, name="gate", **init)(x)
         if self.batch_norm:
             gates = nn.BatchNorm(
-                use_running_average=not train, axis_name=self.axis_name, name="bn"
+                use_running_average=not train,
+                momentum=self.bn_momentum,
+                axis_name=self.axis_name,
+                name="bn",
             )(gates)
         return x * nn.sigmoid(gates)

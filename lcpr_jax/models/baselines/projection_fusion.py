@@ -114,6 +114,8 @@ class ProjectionFusion(nn.Module):
     num_clusters: int = 64
     output_dim: int = 256
     axis_name: str | None = None
+    bn_momentum: float = 0.9  # BatchNorm running statistics, Flax convention
+    init_scheme: str = "flax"  # lcpr_jax.models.init
 
     def __call__(self, images: jax.Array, points: jax.Array, train: bool = False) -> jax.Array:
         return self.branch_descriptors(images, points, train)["fusion"]
@@ -121,26 +123,33 @@ class ProjectionFusion(nn.Module):
     @nn.compact
     def branch_descriptors(self, images, points, train: bool = False) -> dict:
         """{"fusion": float32 `[B, output_dim]`}, L2-normalised."""
+        fields = dict(bn_momentum=self.bn_momentum, init_scheme=self.init_scheme)
         fmap = ImageCNN(
             self.stem_dim,
             tuple(self.image_stage_dims),
             self.blocks_per_stage,
             self.image_dim,
             self.axis_name,
+            self.bn_momentum,
+            self.init_scheme,
             name="image_cnn",
         )(images, train)
         uv, visible = project_to_image(
             points * self.point_scale, self.projection, self.lidar_to_camera, self.image_size
         )
         pixel = sample_image_features(fmap, uv, visible, self.image_size)
-        pfeat = SharedMLP(tuple(self.point_mlp_dims), axis_name=self.axis_name, name="point_mlp")(
-            points, train
-        )
+        pfeat = SharedMLP(
+            tuple(self.point_mlp_dims), axis_name=self.axis_name, name="point_mlp", **fields
+        )(points, train)
         fused = jnp.concatenate([pfeat, pixel], axis=-1)
         fused = SharedMLP(
-            tuple(self.fused_dims), last_relu=False, axis_name=self.axis_name, name="fused_mlp"
+            tuple(self.fused_dims),
+            last_relu=False,
+            axis_name=self.axis_name,
+            name="fused_mlp",
+            **fields,
         )(fused, train)
-        desc = NetVLAD(self.num_clusters, self.output_dim, axis_name=self.axis_name, name="vlad")(
-            fused, train
-        )
+        desc = NetVLAD(
+            self.num_clusters, self.output_dim, axis_name=self.axis_name, name="vlad", **fields
+        )(fused, train)
         return {"fusion": l2_normalize(desc)}
