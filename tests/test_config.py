@@ -45,3 +45,21 @@ def test_combined_variant_keeps_size():
 def test_unknown_variant_is_an_error_naming_it(variant):
     with pytest.raises(ValueError, match="variant"):
         CONFIG.get_config(variant)
+
+
+@pytest.mark.parametrize("recipe", ["default:paper", "kitti", "nclt", "usvinland", "campus"])
+def test_paper_recipes_train_as_the_paper(recipe):
+    # The paper (PyTorch): triplet loss on (query, positive, negative) tuples, PyTorch's
+    # default BatchNorm momentum (0.1, Flax 0.9) and initialisation.
+    import importlib
+
+    name, _, variant = recipe.partition(":")
+    c = importlib.import_module(f"configs.{name}").get_config(variant)
+    assert c.train.loss == "triplet" and c.data.num_negatives == 1
+    assert c.model.init == "torch" and c.model.bn_momentum == 0.9
+
+
+def test_demo_default_keeps_its_cpu_recipe():
+    c = CONFIG.get_config("")
+    assert c.model.bn_momentum == 0.9 and c.model.init == "flax"
+    assert c.data.num_negatives == 2

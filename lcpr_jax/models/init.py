@@ -6,6 +6,8 @@ kaiming_uniform(a=sqrt(5)) kernels, i.e. U(-1/sqrt(fan_in), 1/sqrt(fan_in)), and
 from the same U(+-1/sqrt(fan_in)). fan_in is the inputs one output sees: `in_features`
 for Dense, `in_channels / groups * kh * kw` for Conv. Flax's bias initialiser only sees
 the bias shape, so the caller passes fan_in.
+
+`training_fields(config.model)` gives every model its `bn_momentum` and `init_scheme`.
 """
 
 import jax

@@ -99,19 +99,22 @@ def caches(tmp_path):
     return [make_cache(tmp_path / "00", pos, t)]
 
 
-def test_batches_shapes_order_and_values(caches):
-    d = data_config()
+# 1 negative: the paper's (query, positive, negative) triplets (the `paper` size).
+@pytest.mark.parametrize("num_negatives", [2, 1])
+def test_batches_shapes_order_and_values(caches, num_negatives):
+    d = data_config(num_negatives=num_negatives)
     tb = TupleBatches(caches, d, batch_size=4, seed=0)
     assert len(tb) == 60 // 4
     batch = next(iter(tb))
-    assert batch["images"].shape == (4, 4, H, W, 3) and batch["images"].dtype == np.float32
-    assert batch["points"].shape == (4, 4, P, 3) and batch["points"].dtype == np.float32
+    t = 2 + num_negatives
+    assert batch["images"].shape == (4, t, H, W, 3) and batch["images"].dtype == np.float32
+    assert batch["points"].shape == (4, t, P, 3) and batch["points"].dtype == np.float32
     ids, _ = tb.tuple_ids(0, 0)
     pos = caches[0].positions
     d_qp = np.linalg.norm(pos[ids[:, 1]] - pos[ids[:, 0]], axis=1)
     d_qn = np.linalg.norm(pos[ids[:, 2:]] - pos[ids[:, :1]], axis=2)
     assert (d_qp <= 5.0).all() and (d_qn > 30.0).all()
-    assert all(len(set(row[2:])) == 2 for row in ids)
+    assert all(len(set(row[2:])) == num_negatives for row in ids)
     images, points = model_inputs(caches[0].images[ids], caches[0].points[ids], d.point_scale)
     np.testing.assert_array_equal(batch["images"], images)
     np.testing.assert_array_equal(batch["points"], points)
