@@ -322,9 +322,9 @@ def _train_config(size: str) -> ml_collections.ConfigDict:
     t.batch_size = 16  # tuples per step, global over all devices
     t.num_epochs = 100
     t.max_steps = 0  # 0: num_epochs decides
-    # The paper's loss is the plain triplet; the demo and tiny sizes train on the lazy
-    # triplet over 2 negatives (README, Train: what each setting is and why).
-    t.loss = "triplet" if size == "paper" else "lazy_triplet"  # | batch_hard
+    # The paper's loss is the plain triplet; the demo trains batch-hard (hardest negative
+    # over the whole batch), which did best in 50- and 200-step CPU runs (README, Train).
+    t.loss = {"paper": "triplet", "": "batch_hard"}.get(size, "lazy_triplet")
     t.margin = 0.5
     # Weight of one extra loss per branch descriptor (models with `descriptor_and_branches`,
     # i.e. late_fusion); 0 trains on the global descriptor alone.

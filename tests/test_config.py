@@ -62,4 +62,4 @@ def test_paper_recipes_train_as_the_paper(recipe):
 def test_demo_default_keeps_its_cpu_recipe():
     c = CONFIG.get_config("")
     assert c.model.bn_momentum == 0.9 and c.model.init == "flax"
-    assert c.data.num_negatives == 2
+    assert c.data.num_negatives == 2 and c.train.loss == "batch_hard"
