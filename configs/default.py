@@ -286,6 +286,11 @@ def _data_config(size: str) -> ml_collections.ConfigDict:
     d.seed = 0  # point resampling: frame i of a sequence uses the seed (seed, i)
     d.max_gap_factor = 5.0  # a time gap above this many median frame periods is an error
     d.allow_time_gaps = False  # ... unless this is set
+    # Read no images even where the sequences have them (KITTI / NCLT without their camera
+    # folders): caches, batches and the network then hold points only. A generic sequence
+    # without an `image` column is LiDAR-only either way. Needs a model that reads no
+    # images: lidar_only, pointnetvlad or overlap_transformer.
+    d.lidar_only = False
     # Augmentation (off for the paper, on for the demo).
     d.augment = False
     d.augment_yaw_deg = 10.0

@@ -3,6 +3,7 @@ traceback (a syntax error in the file, an unknown key, an override of the wrong 
 
 from __future__ import annotations
 
+import ast
 import sys
 
 from absl import flags
@@ -103,9 +104,59 @@ def describe(err: Exception, argv) -> str:
     return f"--config {_config_file(argv)}: reading it raised {type(err).__name__} {message}"
 
 
-def parse_flags(argv):
-    """absl `flags_parser` for `app.run`: the remaining arguments, or exit 2 with one line."""
+def _is_sequence_field(dotted: str) -> bool:
+    """Fields that hold sequence names (data.train_sequences, eval.sequences, ...); not
+    data.synthetic_sequences, whose items are (name, preset, seed, frames) tuples."""
+    last = dotted.split(".")[-1]
+    return last.endswith("sequences") and last != "synthetic_sequences"
+
+
+def sequence_names(text: str) -> tuple[str, ...]:
+    """A sequence field's override as names, exactly as written: `00`, `00,02`, `(00, 02)`,
+    `"('00',)"` and `05 06` all give strings (ml_collections would read `00` as the
+    number 0, and `00,02` not at all). An empty text or `()` gives no name."""
     try:
+        value = ast.literal_eval(text)
+    except (ValueError, SyntaxError, TypeError, MemoryError, RecursionError):
+        value = None
+    if isinstance(value, str):
+        return (value,)
+    if isinstance(value, tuple | list) and all(isinstance(v, str) for v in value):
+        return tuple(value)
+    stripped = text.strip().strip("()[]")
+    parts = stripped.replace(",", " ").split()
+    return tuple(p.strip("'\"") for p in parts if p.strip("'\""))
+
+
+def quote_sequence_names(argv: list[str]) -> list[str]:
+    """`argv` with every `--config.<...>sequences=V` rewritten as a tuple literal of names
+    (see `sequence_names`), so a name stays a name whatever it looks like."""
+    out, i = [], 0
+    while i < len(argv):
+        arg = argv[i]
+        if arg.startswith("--config.") and _is_sequence_field(
+            arg[len("--config.") :].split("=")[0]
+        ):
+            if "=" in arg:
+                key, text = arg.split("=", 1)
+            elif i + 1 < len(argv):  # `--config.eval.sequences 06`
+                key, text = arg, argv[i + 1]
+                i += 1
+            else:
+                out.append(arg)
+                break
+            arg = f"{key}={sequence_names(text)!r}"
+        out.append(arg)
+        i += 1
+    return out
+
+
+def parse_flags(argv):
+    """absl `flags_parser` for `app.run`: the remaining arguments, or exit 2 with one line.
+
+    Overrides of sequence fields are read as names first (`quote_sequence_names`)."""
+    try:
+        argv = [argv[0], *quote_sequence_names(list(argv[1:]))] if argv else argv
         rest = flags.FLAGS(argv)
         named = any(a == "--config" or a.startswith("--config") for a in argv[1:])
         if named and "config" in flags.FLAGS:

@@ -11,7 +11,7 @@ from lcpr_jax.data.cache import SequenceCache
 from lcpr_jax.data.preprocess import model_inputs
 from lcpr_jax.data.range_cache import lidar_extras, supplied_extras
 from lcpr_jax.errors import DataError
-from lcpr_jax.models.inputs import check_inputs
+from lcpr_jax.models.inputs import check_inputs, check_lidar_only
 
 
 def make_forward(apply_fn_or_model, method: str | None = None) -> Callable:
@@ -41,7 +41,8 @@ def _is_module(obj) -> bool:
 
 def _check_cache(cache: SequenceCache, data_config) -> None:
     want_hw = tuple(data_config.image_size)
-    got_hw = tuple(cache.images.shape[1:3])
+    # A LiDAR-only cache has no images to compare (image_size is then not used).
+    got_hw = want_hw if cache.lidar_only else tuple(cache.images.shape[1:3])
     if got_hw != want_hw or cache.points.shape[1] != data_config.num_points:
         raise DataError(
             f"cache {cache.path}: images {got_hw} and {cache.points.shape[1]} points per scan, "
@@ -83,6 +84,8 @@ def embed_sequence(
     _check_cache(cache, data_config)
     if _is_module(apply_fn_or_model):  # the model says whether it reads the data's extras
         check_inputs(apply_fn_or_model, supplied_extras(data_config))
+        if cache.lidar_only:
+            check_lidar_only(apply_fn_or_model, cache.name)
     if forward is None:
         forward = make_forward(apply_fn_or_model, method)
     n = len(cache)
@@ -130,9 +133,8 @@ def _embed_rows(cache, first, last, data_config, batch_size, progress, forward, 
         starts = tqdm(starts, desc=f"embed {cache.name}", unit="batch", leave=False)
     for start in starts:
         stop = min(start + batch_size, n)
-        images, points = model_inputs(
-            cache.images[start:stop], cache.points[start:stop], data_config.point_scale
-        )
+        rows = None if cache.lidar_only else cache.images[start:stop]
+        images, points = model_inputs(rows, cache.points[start:stop], data_config.point_scale)
         extra = lidar_extras(cache, slice(start, stop), data_config)
         pad = batch_size - (stop - start)
         if pad:

@@ -2,7 +2,8 @@
 
 Layout of `<cache_dir>/<sequence>_<H>x<W>_<P>p/` (the suffix keeps caches of
 different input sizes apart):
-  images.npy      uint8   [N, H, W, 3]  resized RGB
+  images.npy      uint8   [N, H, W, 3]  resized RGB; absent in a LiDAR-only cache, whose
+                  folder is `<sequence>_<P>p` and whose meta.json says `"lidar_only": true`
   points.npy      float32 [N, P, 3]     resampled x, y, z in metres, sensor frame
   positions.npy   float64 [N, 3]        sensor position in the world, metres
   timestamps.npy  float64 [N]           seconds
@@ -40,7 +41,10 @@ def checksums(arrays: dict) -> dict:
 
 
 def sequence_cache_dir(cache_dir: str | os.PathLike, sequence: str, image_size, num_points) -> Path:
-    """Folder of one sequence's cache for the given network input size."""
+    """Folder of one sequence's cache for the given network input size (`image_size` None:
+    a LiDAR-only cache)."""
+    if image_size is None:
+        return Path(cache_dir) / f"{sequence}_{num_points}p"
     height, width = image_size
     return Path(cache_dir) / f"{sequence}_{height}x{width}_{num_points}p"
 
@@ -51,7 +55,7 @@ class SequenceCache:
 
     path: Path
     name: str
-    images: np.ndarray
+    images: np.ndarray | None  # None: a LiDAR-only sequence (no images anywhere)
     points: np.ndarray
     positions: np.ndarray
     timestamps: np.ndarray
@@ -62,6 +66,10 @@ class SequenceCache:
 
     def __len__(self) -> int:
         return int(self.positions.shape[0])
+
+    @property
+    def lidar_only(self) -> bool:
+        return self.images is None
 
     @classmethod
     def open(cls, path: str | os.PathLike) -> SequenceCache:
@@ -80,8 +88,10 @@ class SequenceCache:
             raise DataError(f"cache {meta_file}: not a JSON object, expected the cache's settings")
         if not meta.get("complete"):
             raise DataError(f"cache {path}: incomplete (interrupted prepare); run prepare again")
-        arrays = {}
+        arrays = {"images": None}
         for name in ARRAYS:
+            if name == "images" and meta.get("lidar_only"):
+                continue  # a LiDAR-only cache has no images.npy
             file = path / f"{name}.npy"
             arrays[name] = open_npy(file, "cache")
         _check_layout(path, arrays, meta)
@@ -101,6 +111,8 @@ def _check_layout(path: Path, arrays: dict, meta: dict) -> None:
     }
     for name, (dtype, shape) in want.items():
         arr = arrays[name]
+        if arr is None:
+            continue  # LiDAR-only: no images
         fits = arr.ndim == len(shape) and all(
             w is None or a == w for a, w in zip(arr.shape, shape, strict=True)
         )
@@ -143,10 +155,14 @@ def write_sequence_cache(
     timestamps: np.ndarray,
     meta: dict,
 ) -> SequenceCache:
-    """Writes a whole sequence at once (tests, small sequences) and opens it."""
+    """Writes a whole sequence at once (tests, small sequences) and opens it; `images` None
+    writes a LiDAR-only cache."""
     path = Path(path)
     path.mkdir(parents=True, exist_ok=True)
-    np.save(path / "images.npy", np.asarray(images, np.uint8))
+    if images is None:
+        meta = {**meta, "lidar_only": True, "image_size": None}
+    else:
+        np.save(path / "images.npy", np.asarray(images, np.uint8))
     np.save(path / "points.npy", np.asarray(points, np.float32))
     np.save(path / "positions.npy", np.asarray(positions, np.float64))
     np.save(path / "timestamps.npy", np.asarray(timestamps, np.float64))

@@ -11,11 +11,11 @@ import numpy as np
 
 @dataclass(frozen=True)
 class Frame:
-    """One synchronised camera-LiDAR frame of a sequence."""
+    """One frame of a sequence: a scan and, unless the sequence is LiDAR-only, its image."""
 
     index: int
     scan_path: Path
-    image_path: Path
+    image_path: Path | None  # None in a LiDAR-only sequence
     timestamp: float  # seconds
     position: np.ndarray  # float64 [3], sensor (LiDAR) position in the world, metres
 
@@ -37,6 +37,11 @@ class Sequence:
 
     def __len__(self) -> int:
         return len(self.frames)
+
+    @property
+    def has_images(self) -> bool:
+        """False for a LiDAR-only sequence (no frame has an image)."""
+        return all(f.image_path is not None for f in self.frames)
 
     @property
     def positions(self) -> np.ndarray:

@@ -4,12 +4,13 @@ One folder a sequence:
 
   <root>/<sequence>/
     poses.csv   a header line naming the columns, then one row a frame, in time order:
-                  timestamp,x,y,z[,qx,qy,qz,qw],scan,image
+                  timestamp,x,y,z[,qx,qy,qz,qw],scan[,image]
                 timestamp  seconds (any epoch), strictly increasing
                 x, y, z    LiDAR position in one world frame, metres (used for positives)
                 qx..qw     optional orientation quaternion (read and kept, not needed)
                 scan       scan file, relative to <root>/<sequence>/ (e.g. scans/000000.bin)
-                image      image file, relative to <root>/<sequence>/ (e.g. images/000000.png)
+                image      image file, relative to <root>/<sequence>/ (e.g. images/000000.png);
+                           optional: a sequence without it is LiDAR-only (no images anywhere)
                 Columns may come in any order; extra columns are ignored.
     scans/      scans: .bin (float32 x, y, z, reflectance, as KITTI), .npy (float [n, >= 3],
                 x, y, z first), .pcd or .ply (read with Open3D)
@@ -32,7 +33,7 @@ from lcpr_jax.data.poses import MAX_SECONDS, check_finite, check_timestamps, rea
 from lcpr_jax.data.scans import SCAN_SUFFIXES, read_scan
 from lcpr_jax.errors import DataError
 
-REQUIRED = ("timestamp", "x", "y", "z", "scan", "image")
+REQUIRED = ("timestamp", "x", "y", "z", "scan")
 QUATERNION = ("qx", "qy", "qz", "qw")
 
 
@@ -41,8 +42,13 @@ def read_generic_sequence(
     sequence: str,
     max_gap_factor: float = 5.0,
     allow_gaps: bool = False,
+    read_images: bool = True,
 ) -> Sequence:
-    """Lists one sequence of the generic format (see the module docstring)."""
+    """Lists one sequence of the generic format (see the module docstring).
+
+    Without an `image` column, or with `read_images=False` (the column is then ignored and
+    no image file is looked at), the sequence is LiDAR-only: every frame's image_path is
+    None."""
     seq_dir = Path(root) / sequence
     poses_file = seq_dir / "poses.csv"
     if not poses_file.is_file():
@@ -53,15 +59,18 @@ def read_generic_sequence(
     except csv.Error as err:
         raise DataError(f"poses {poses_file}: not a readable CSV file ({err})") from err
     if not rows:
-        raise DataError(f"poses {poses_file}: empty, expected a header {','.join(REQUIRED)}")
+        raise DataError(
+            f"poses {poses_file}: empty, expected a header {','.join(REQUIRED)}[,image]"
+        )
     header = [h.strip().lower() for h in rows[0]]
     missing = [c for c in REQUIRED if c not in header]
     if missing:
         raise DataError(
             f"poses {poses_file}: header lacks {missing}, expected columns "
-            "timestamp,x,y,z[,qx,qy,qz,qw],scan,image"
+            "timestamp,x,y,z[,qx,qy,qz,qw],scan[,image]"
         )
     col = {name: header.index(name) for name in header}
+    with_images = read_images and "image" in col
     has_quat = all(q in col for q in QUATERNION)
     times, positions, quats, scans, images = [], [], [], [], []
     for number, row in enumerate(rows[1:], start=2):
@@ -85,7 +94,7 @@ def read_generic_sequence(
         if has_quat:
             check_finite(quats[-1], source, "quaternion", number)
         scans.append(seq_dir / row[col["scan"]].strip())
-        images.append(seq_dir / row[col["image"]].strip())
+        images.append(seq_dir / row[col["image"]].strip() if with_images else None)
     if not scans:
         raise DataError(f"poses {poses_file}: no frame rows, expected one a frame")
     for scan in scans:
@@ -94,7 +103,7 @@ def read_generic_sequence(
                 f"scan {scan}: file not found, but {poses_file} has a pose for it "
                 "(expected one scan a pose)"
             )
-    for image in images:
+    for image in images if with_images else ():
         if not image.is_file():
             raise DataError(f"image {image}: file not found, expected the image {poses_file} names")
     scan_dir = seq_dir / "scans"

@@ -28,14 +28,30 @@ def sequence_dir(root: str | os.PathLike, sequence: str) -> Path:
     return Path(root) / "sequences" / sequence
 
 
+def _check_images(images: list[Path], scans: list[Path], img_dir: Path) -> None:
+    for scan, image in zip(scans, images, strict=True):
+        if not image.is_file():
+            raise DataError(f"image {image}: file not found, expected the image of {scan.name}")
+    num_images = len(list(img_dir.glob("*.png")))
+    if num_images != len(scans):
+        raise DataError(
+            f"KITTI images {img_dir}: {num_images} images but {len(scans)} scans, "
+            "expected one image a scan"
+        )
+
+
 def read_kitti_sequence(
     root: str | os.PathLike,
     sequence: str,
     image_dir: str = "image_2",
     max_gap_factor: float = 5.0,
     allow_gaps: bool = False,
+    read_images: bool = True,
 ) -> Sequence:
     """Lists one KITTI odometry sequence and checks that its files agree.
+
+    `read_images=False` lists it LiDAR-only: the image folder is neither needed nor read
+    (every frame's image_path is None).
 
     Raises DataError (naming the file) for a missing folder or file, a poses line that is
     not 12 numbers, scan / image / pose / time counts that differ, or a timestamp gap.
@@ -65,16 +81,11 @@ def read_kitti_sequence(
             f"KITTI times {seq_dir / 'times.txt'}: {len(times)} timestamps but {len(scans)} "
             f"scans in {velo_dir}, expected one timestamp a scan"
         )
-    images = [img_dir / f"{scan.stem}.png" for scan in scans]
-    for scan, image in zip(scans, images, strict=True):
-        if not image.is_file():
-            raise DataError(f"image {image}: file not found, expected the image of {scan.name}")
-    num_images = len(list(img_dir.glob("*.png")))
-    if num_images != len(scans):
-        raise DataError(
-            f"KITTI images {img_dir}: {num_images} images but {len(scans)} scans, "
-            "expected one image a scan"
-        )
+    if read_images:
+        images = [img_dir / f"{scan.stem}.png" for scan in scans]
+        _check_images(images, scans, img_dir)
+    else:
+        images = [None] * len(scans)
     check_timestamps(times, seq_dir / "times.txt", max_gap_factor, allow_gaps)
     lidar_poses = camera_to_lidar_poses(cam_poses, calib["Tr"])
     positions = lidar_poses[:, :3, 3]

@@ -44,6 +44,19 @@ def _utimes(files: list[Path], folder: Path) -> np.ndarray:
         ) from err
 
 
+def _list_images(img_dir: Path) -> tuple[list[Path], np.ndarray]:
+    """The session's images sorted by time, and their int64 `[M]` microseconds."""
+    images = sorted(
+        [p for p in img_dir.iterdir() if p.suffix.lower() in (".tiff", ".tif", ".png", ".jpg")],
+        key=lambda p: p.stem,
+    )
+    if not images:
+        raise DataError(f"NCLT images {img_dir}: no image file, expected one a scan")
+    image_us = _utimes(images, img_dir)
+    order = np.argsort(image_us, kind="stable")
+    return [images[i] for i in order], image_us[order]
+
+
 def read_groundtruth(path: str | os.PathLike) -> np.ndarray:
     """NCLT ground-truth CSV -> float64 `[M, 7]` (utime, x, y, z, roll, pitch, yaw), sorted.
 
@@ -95,8 +108,12 @@ def read_nclt_sequence(
     max_time_offset_s: float = 0.1,
     max_gap_factor: float = 5.0,
     allow_gaps: bool = False,
+    read_images: bool = True,
 ) -> Sequence:
     """Lists one NCLT session (e.g. `2012-01-15`).
+
+    `read_images=False` lists it LiDAR-only: no camera folder is needed or read (every
+    frame's image_path is None).
 
     Scans before the first or after the last ground-truth row are dropped with a warning;
     a scan whose nearest ground-truth row or image is more than `max_time_offset_s` away
@@ -108,11 +125,13 @@ def read_nclt_sequence(
         "velodyne_sync folder",
         date,
     )
-    img_dir = _first_existing(
-        [root / date / "lb3" / camera, root / "images" / date / "lb3" / camera],
-        f"lb3/{camera} image folder",
-        date,
-    )
+    img_dir = None
+    if read_images:
+        img_dir = _first_existing(
+            [root / date / "lb3" / camera, root / "images" / date / "lb3" / camera],
+            f"lb3/{camera} image folder",
+            date,
+        )
     gt_file = _first_existing(
         [
             root / date / f"groundtruth_{date}.csv",
@@ -125,16 +144,8 @@ def read_nclt_sequence(
     scans = sorted(velo_dir.glob("*.bin"), key=lambda p: p.stem)
     if not scans:
         raise DataError(f"NCLT scans {velo_dir}: no .bin file, expected one a frame")
-    images = sorted(
-        [p for p in img_dir.iterdir() if p.suffix.lower() in (".tiff", ".tif", ".png", ".jpg")],
-        key=lambda p: p.stem,
-    )
-    if not images:
-        raise DataError(f"NCLT images {img_dir}: no image file, expected one a scan")
+    images, image_us = _list_images(img_dir) if read_images else ([], None)
     scan_us = _utimes(scans, velo_dir)
-    image_us = _utimes(images, img_dir)
-    order = np.argsort(image_us, kind="stable")
-    images, image_us = [images[i] for i in order], image_us[order]
     gt = read_groundtruth(gt_file)
 
     inside = (scan_us >= gt[0, 0]) & (scan_us <= gt[-1, 0])
@@ -153,12 +164,14 @@ def read_nclt_sequence(
     times = scan_us * 1e-6
     gt_idx = nearest_indices(scan_us.astype(np.float64), gt[:, 0])
     gt_off = np.abs(gt[gt_idx, 0] - scan_us) * 1e-6
-    img_idx = nearest_indices(scan_us.astype(np.float64), image_us.astype(np.float64))
-    img_off = np.abs(image_us[img_idx] - scan_us) * 1e-6
-    for offsets, what, where in (
-        (gt_off, "ground-truth row", gt_file),
-        (img_off, "image", img_dir),
-    ):
+    checks = [(gt_off, "ground-truth row", gt_file)]
+    if read_images:
+        img_idx = nearest_indices(scan_us.astype(np.float64), image_us.astype(np.float64))
+        checks.append((np.abs(image_us[img_idx] - scan_us) * 1e-6, "image", img_dir))
+        frame_images = [images[j] for j in img_idx]
+    else:
+        frame_images = [None] * len(scans)  # LiDAR-only
+    for offsets, what, where in checks:
         bad = np.flatnonzero(offsets > max_time_offset_s)
         if bad.size:
             i = int(bad[0])
@@ -168,7 +181,7 @@ def read_nclt_sequence(
             )
     check_timestamps(times, velo_dir, max_gap_factor, allow_gaps)
     frames = [
-        Frame(i, scan, images[img_idx[i]], float(times[i]), gt[gt_idx[i], 1:4].copy())
+        Frame(i, scan, frame_images[i], float(times[i]), gt[gt_idx[i], 1:4].copy())
         for i, scan in enumerate(scans)
     ]
     return Sequence(

@@ -77,6 +77,7 @@ def ensure_caches(data_config, sequences, progress: bool = True) -> list[Sequenc
             name,
             max_gap_factor=float(data_config.get("max_gap_factor", 5.0)),
             allow_gaps=bool(data_config.get("allow_time_gaps", False)),
+            read_images=not bool(data_config.get("lidar_only", False)),
         )
         cache = prepare_sequence(
             seq,

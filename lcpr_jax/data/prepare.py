@@ -6,7 +6,10 @@ the resumable loop's helpers (progress file, layout hash, ordered workers) serve
 
   python -m lcpr_jax.data.prepare --format kitti --root DIR --sequences 00 02 --out CACHE \
       [--image-size 96 320] [--num-points 8192] [--max-range 0] [--ground-normalise]
-      [--range-image 64 900]
+      [--range-image 64 900] [--lidar-only]
+
+A LiDAR-only sequence (a generic one without an `image` column, or any with --lidar-only /
+data.lidar_only) is cached without images: no image is read, resized, written or allocated.
 """
 
 from __future__ import annotations
@@ -41,17 +44,21 @@ def _layout_hash(sequence: Sequence, params: dict) -> str:
     """Hash of the settings and the listing (file names, positions, times)."""
     h = hashlib.sha256(json.dumps(params, sort_keys=True).encode())
     for frame in sequence.frames:
-        h.update(f"{frame.scan_path.name}:{frame.image_path.name};".encode())
+        image = frame.image_path.name if frame.image_path is not None else ""
+        h.update(f"{frame.scan_path.name}:{image};".encode())
     h.update(np.ascontiguousarray(sequence.positions).tobytes())
     h.update(np.ascontiguousarray(sequence.timestamps).tobytes())
     return h.hexdigest()
 
 
 def _file_sizes(sequence: Sequence) -> list[int]:
-    """Scan and image sizes of every frame, `[2 N]` (-1 for a missing file)."""
+    """Scan and image sizes of every frame, `[2 N]` (-1 for a missing file, 0 for no image)."""
     sizes = []
     for frame in sequence.frames:
         for path in (frame.scan_path, frame.image_path):
+            if path is None:  # LiDAR-only
+                sizes.append(0)
+                continue
             try:
                 sizes.append(path.stat().st_size)
             except OSError:
@@ -78,13 +85,14 @@ def _read_json(path: Path) -> dict | None:
 
 
 def _open_arrays(out: Path, n: int, image_size, num_points: int, create: bool) -> dict:
-    height, width = image_size
+    """The cache's memmaps; no images at all when `image_size` is None (LiDAR-only)."""
     shapes = {
-        "images": ((n, height, width, 3), np.uint8),
         "points": ((n, num_points, 3), np.float32),
         "positions": ((n, 3), np.float64),
         "timestamps": ((n,), np.float64),
     }
+    if image_size is not None:
+        shapes["images"] = ((n, *image_size, 3), np.uint8)
     arrays = {}
     for name, (shape, dtype) in shapes.items():
         file = out / f"{name}.npy"
@@ -108,7 +116,8 @@ def _load_frame(
     ground_normalise,
     seed,
 ):
-    """Frame i -> (uint8 image `[H, W, 3]`, float32 points `[P, 3]`); DataError on a bad file."""
+    """Frame i -> (uint8 image `[H, W, 3]` or None when image_size is None (LiDAR-only),
+    float32 points `[P, 3]`); DataError on a bad file."""
     frame = sequence.frames[i]
     scan = sequence.read_scan(frame.scan_path)
     try:
@@ -120,6 +129,8 @@ def _load_frame(
             f"scan {frame.scan_path}: no finite point within max_range {max_range:g} m, "
             "expected at least one"
         ) from None
+    if image_size is None:
+        return None, points
     image = read_image(frame.image_path, expected_size=source_size)
     return resize_image(image, image_size), points
 
@@ -163,19 +174,25 @@ def prepare_sequence(
     second run with the same inputs and settings only opens the cache. Frame i's points
     are resampled with the seed `(seed, i)`, so the cache does not depend on resumes or on
     `workers` (threads that read and decode frames ahead of the writer).
+
+    A LiDAR-only sequence (`sequence.has_images` false) ignores `image_size`: its cache
+    `<name>_<P>p` holds no images and meta.json says `"lidar_only": true`.
     """
-    image_size = (int(image_size[0]), int(image_size[1]))
+    lidar_only = not sequence.has_images
+    image_size = None if lidar_only else (int(image_size[0]), int(image_size[1]))
     out = sequence_cache_dir(cache_dir, sequence.name, image_size, num_points)
     params = {
         "sequence": sequence.name,
         "format": sequence.format,
         "source": str(sequence.root),
-        "image_size": list(image_size),
+        "image_size": None if lidar_only else list(image_size),
         "num_points": int(num_points),
         "max_range": float(max_range),
         "ground_normalise": bool(ground_normalise),
         "seed": int(seed),
     }
+    if lidar_only:  # only then, so the hashes of existing camera caches stay as they were
+        params["lidar_only"] = True
     layout = _layout_hash(sequence, params)
     sizes = _file_sizes(sequence)
     # The finished cache is tied to every input file; a partial one only to the frames it
@@ -197,12 +214,13 @@ def prepare_sequence(
     try:
         done = int(record["done"])
         if record["layout"] == layout and record["done_sizes"] == _hash(sizes[: 2 * done]):
-            source_size = tuple(record["source_image_size"])
+            source_size = record["source_image_size"]
+            source_size = None if source_size is None else tuple(source_size)
             arrays = _open_arrays(out, n, image_size, num_points, create=False)
     except (OSError, ValueError, EOFError, KeyError, TypeError):
         arrays = None  # no progress record, or a damaged partial cache: start over
     if arrays is None:
-        source_size = read_image_size(sequence.frames[0].image_path)
+        source_size = None if lidar_only else read_image_size(sequence.frames[0].image_path)
         if meta:
             warnings.warn(f"cache {out}: inputs or settings changed, rebuilding", stacklevel=2)
         (out / META).unlink(missing_ok=True)
@@ -218,7 +236,7 @@ def prepare_sequence(
             "layout": layout,
             "done": done,
             "done_sizes": _hash(sizes[: 2 * done]),
-            "source_image_size": list(source_size),
+            "source_image_size": None if source_size is None else list(source_size),
         }
         _write_json(out / PROGRESS, record)
 
@@ -237,7 +255,8 @@ def prepare_sequence(
 
     try:
         for i, (image, points) in enumerate(_in_order(load, range(done, n), workers), done):
-            arrays["images"][i] = image
+            if image is not None:
+                arrays["images"][i] = image
             arrays["points"][i] = points
             done = i + 1
             bar.update(1)
@@ -252,7 +271,7 @@ def prepare_sequence(
         {
             **params,
             "num_frames": n,
-            "source_image_size": list(source_size),
+            "source_image_size": None if source_size is None else list(source_size),
             "fingerprint": fingerprint,
             "checksums": checksums(
                 {"positions": sequence.positions, "timestamps": sequence.timestamps}
@@ -294,13 +313,24 @@ def main(argv=None) -> int:
         help="also store the full scans' range images (overlap_transformer; fov 3 to -25 deg, "
         "50 m, as OverlapNet), e.g. 64 900",
     )
+    parser.add_argument(
+        "--lidar-only",
+        action="store_true",
+        help="read and cache no images (KITTI / NCLT without their camera folders); a generic "
+        "sequence without an image column is LiDAR-only anyway",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     out = args.out or str(Path(args.root) / "cache")
     try:
         for name in args.sequences:
             seq = read_sequence(
-                args.format, args.root, name, args.max_gap_factor, args.allow_time_gaps
+                args.format,
+                args.root,
+                name,
+                args.max_gap_factor,
+                args.allow_time_gaps,
+                read_images=not args.lidar_only,
             )
             cache = prepare_sequence(
                 seq,

@@ -59,11 +59,13 @@ def model_inputs(images: np.ndarray, points: np.ndarray, point_scale: float):
     """Cached arrays -> what the network takes.
 
     Args:
-      images: uint8 `[..., H, W, 3]`.
+      images: uint8 `[..., H, W, 3]`, or None (LiDAR-only: stays None).
       points: float32 `[..., P, 3]` metres.
     Returns:
-      (float32 standardised images `[..., H, W, 3]`, float32 points / point_scale).
+      (float32 standardised images `[..., H, W, 3]` or None, float32 points / point_scale).
     """
-    imgs = (np.asarray(images, np.float32) / 255.0 - IMAGE_MEAN) / IMAGE_STD
     pts = np.asarray(points, np.float32) / np.float32(point_scale)
+    if images is None:
+        return None, pts.astype(np.float32)
+    imgs = (np.asarray(images, np.float32) / 255.0 - IMAGE_MEAN) / IMAGE_STD
     return imgs.astype(np.float32), pts.astype(np.float32)

@@ -132,7 +132,8 @@ def mine_tuples(
 class TupleBatches:
     """Batches of training tuples from opened caches.
 
-    Each batch is {"images": float32 [B, T, H, W, 3] standardised, "points": float32
+    Each batch is {"images": float32 [B, T, H, W, 3] standardised (no "images" key when the
+    caches are LiDAR-only), "points": float32
     [B, T, P, 3] divided by data.point_scale, and "range_images" float32 [B, T, H', W'] when
     data.range_image asks}, T = 2 + data.num_negatives in the order
     query, positive, negatives. Batch b of epoch e depends only on (seed, e, b), so
@@ -150,7 +151,14 @@ class TupleBatches:
     ):
         if not caches:
             raise DataError("TupleBatches: no cache given, expected at least one sequence")
-        shapes = {(c.images.shape[1:], c.points.shape[1:]) for c in caches}
+        shapes = {
+            (None if c.lidar_only else c.images.shape[1:], c.points.shape[1:]) for c in caches
+        }
+        if len({s[0] is None for s in shapes}) > 1:
+            raise DataError(
+                f"caches {[str(c.path) for c in caches]}: some are LiDAR-only and some have "
+                "images, expected all one or the other (set data.lidar_only to train on points)"
+            )
         if len(shapes) != 1:
             raise DataError(
                 f"caches {[str(c.path) for c in caches]}: different input sizes {shapes}, "
@@ -246,7 +254,7 @@ class TupleBatches:
 
     def _frame(self, gid: int):
         cache, local = self._locate(gid)
-        return cache.images[local], cache.points[local]
+        return None if cache.lidar_only else cache.images[local], cache.points[local]
 
     def _range_image(self, gid: int) -> np.ndarray:
         cache, local = self._locate(gid)
@@ -255,17 +263,19 @@ class TupleBatches:
     def make_batch(self, epoch: int, batch: int) -> dict:
         ids, rng = self.tuple_ids(epoch, batch)
         first_img, first_pts = self._frame(int(ids[0, 0]))
-        images = np.empty((*ids.shape, *first_img.shape), np.float32)
+        images = None if first_img is None else np.empty((*ids.shape, *first_img.shape), np.float32)
         points = np.empty((*ids.shape, *first_pts.shape), np.float32)
         for pos, gid in np.ndenumerate(ids):
             img, pts = self._frame(int(gid))
             if self.augment:
-                img = jitter_colour(img, rng, self.colour_jitter)
+                if img is not None:
+                    img = jitter_colour(img, rng, self.colour_jitter)
                 pts = augment_points(pts, rng, self.yaw_deg, self.translation_m)
-            images[pos] = img
+            if img is not None:
+                images[pos] = img
             points[pos] = pts
         images, points = model_inputs(images, points, self.point_scale)
-        batch = {"images": images, "points": points}
+        batch = {"points": points} if images is None else {"images": images, "points": points}
         if self.with_range_images:
             # Not augmented: OverlapTransformer's descriptor does not change under a yaw
             # turn by whole columns, and a translation has no range-image equivalent.

@@ -11,7 +11,13 @@ import numpy as np
 from lcpr_jax.data.preprocess import model_inputs, resample_points, resize_image
 from lcpr_jax.data.range_cache import range_image_params, supplied_extras
 from lcpr_jax.errors import DataError
-from lcpr_jax.models.inputs import RANGE_IMAGES, check_inputs, takes
+from lcpr_jax.models.inputs import (
+    RANGE_IMAGES,
+    check_inputs,
+    lidar_only_models,
+    reads_images,
+    takes,
+)
 from lcpr_jax.ops.range_image import project
 
 # The resampling seed of every frame: the same scan always gives the same descriptor.
@@ -43,6 +49,8 @@ class LoopDetector:
         from lcpr_jax.embed import make_forward
 
         self.data_config = data_config
+        # A LiDAR-only model (lidar_only, pointnetvlad, ...) takes frames with image None.
+        self._reads_images = reads_images(model)
         check_inputs(model, supplied_extras(data_config))  # a model that reads none refuses
         # None: no range images (the model may still project the resampled points itself).
         takes_them = bool(supplied_extras(data_config)) and takes(model, RANGE_IMAGES)
@@ -91,10 +99,18 @@ class LoopDetector:
         return self._db[: self._count]
 
     def preprocess(self, image, scan):
-        """One frame -> network inputs `[1, H, W, 3]`, `[1, P, 3]`, exactly as the cache is made."""
+        """One frame -> network inputs `[1, H, W, 3]`, `[1, P, 3]`, exactly as the cache is
+        made; the images are None for a model that reads none (`image` is then not looked at)."""
         d = self.data_config
-        image = np.asarray(image)
-        if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
+        if image is None and self._reads_images:
+            raise DataError(
+                "loop detector image: None (a LiDAR-only frame), but this model needs images; "
+                f"the variants that run without: {', '.join(lidar_only_models())}"
+            )
+        image = np.asarray(image) if self._reads_images else None
+        if image is not None and (
+            image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8
+        ):
             raise DataError(
                 f"loop detector image: shape {image.shape} dtype {image.dtype}, "
                 "expected uint8 [h, w, 3] RGB"
@@ -112,6 +128,8 @@ class LoopDetector:
             )
         except ValueError as err:
             raise DataError(f"loop detector scan: {err}") from err
+        if image is None:
+            return model_inputs(None, points[None], d.point_scale)
         resized = resize_image(image, tuple(d.image_size))
         return model_inputs(resized[None], points[None], d.point_scale)
 
@@ -168,7 +186,8 @@ class LoopDetector:
         (when within the threshold), then adds the frame to the database.
 
         Args:
-          image: uint8 `[h, w, 3]` RGB, any size (resized to data.image_size).
+          image: uint8 `[h, w, 3]` RGB, any size (resized to data.image_size); None (or
+            anything: it is not read) for a model that reads no images (LiDAR-only).
           scan: `[n, >=3]` x, y, z (then any extra columns) in metres, sensor frame.
         """
         return self.add_descriptor(self.describe(image, scan))

@@ -38,11 +38,14 @@ def _network_forward(model, with_branches: bool):
 
 
 def random_variables(model, data_config, seed: int) -> dict:
-    """The untrained network: `model.init` from `seed` on one zero frame."""
+    """The untrained network: `model.init` from `seed` on one zero frame (no image for a
+    model that reads none)."""
     import jax
 
+    from lcpr_jax.models.inputs import reads_images
+
     h, w = data_config.image_size
-    images = np.zeros((1, h, w, 3), np.float32)
+    images = np.zeros((1, h, w, 3), np.float32) if reads_images(model) else None
     points = np.zeros((1, data_config.num_points, 3), np.float32)
     init = jax.jit(lambda rng, i, p: model.init(rng, i, p, train=False))
     return init(jax.random.key(seed), images, points)
@@ -92,6 +95,15 @@ def _score_scan_context(caches: dict, sets: list[EvalSet], protocol: str, e) -> 
             nb = sc.split_neighbours(db, q)
             out[s.name] = metrics.split_pr(None, db_pos, None, q_pos, e.d_pos, neighbours=nb)
     return out
+
+
+def _check_lidar_only(model, caches: dict, model_config) -> None:
+    """ConfigError naming the sequence when a camera model meets a LiDAR-only cache."""
+    from lcpr_jax.models.inputs import check_lidar_only
+
+    for name, cache in caches.items():
+        if cache.images is None:
+            check_lidar_only(model, name, model_config.get("name", "lcpr"))
 
 
 def _method_name(model_config) -> str:
@@ -189,6 +201,7 @@ def evaluate(
 
         opened = main_first("eval-caches", lambda: ensure_caches(config.data, needed))
         caches = dict(zip(needed, opened, strict=True))
+    _check_lidar_only(model, caches, config.model)
     untrained = random_variables(model, config.data, int(config.seed))
     if checkpoint == "none":
         variables, primary = untrained, f"{base} (untrained)"
@@ -216,6 +229,7 @@ def evaluate(
         else:
             run_caches = dict(zip(needed, ensure_caches(run_config.data, needed), strict=True))
         run_model = injected if injected is not None else build_model(run_config.model)
+        _check_lidar_only(run_model, run_caches, run_config.model)
         check_inputs(run_model, supplied_extras(run_config.data), run_config.model.get("name"))
         run_fwd = _network_forward(run_model, False)
         run_descs = _embed_all(

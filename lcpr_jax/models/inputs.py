@@ -26,6 +26,42 @@ def model_inputs(model) -> tuple[str, ...]:
     return tuple(declared)
 
 
+def inputs_read(model) -> tuple[str, ...]:
+    """The inputs this configured `model` instance reads: its declared `inputs`, narrowed by
+    its `inputs_read()` where its settings leave one unread (LCPR's `lidar_only` variant,
+    branches ("points",), reads no images)."""
+    narrow = getattr(model, "inputs_read", None)
+    return tuple(narrow()) if callable(narrow) else model_inputs(model)
+
+
+def reads_images(model) -> bool:
+    """Whether the configured `model` needs camera images (else it runs LiDAR-only)."""
+    return IMAGES in inputs_read(model)
+
+
+def lidar_only_models() -> list[str]:
+    """The config variants that read no images: LCPR's `lidar_only` and every baseline
+    that declares no `images` input."""
+    from lcpr_jax.models.baselines.build import BASELINE_CLASSES
+
+    return ["lidar_only"] + [n for n, cls in BASELINE_CLASSES.items() if IMAGES not in cls.inputs]
+
+
+def check_lidar_only(model, sequence: str, model_name: str | None = None) -> None:
+    """ConfigError when `model` needs images and `sequence` is LiDAR-only (has none)."""
+    if not reads_images(model):
+        return
+    who = f"model.name={model_name!r}" if model_name else f"model {type(model).__name__}"
+    branches = getattr(model, "branches", None)
+    if branches is not None:
+        who += f" with branches {tuple(branches)}"
+    raise ConfigError(
+        f"sequence {sequence!r} is LiDAR-only (no images) but {who} needs images; the "
+        f"variants that would run on it: {', '.join(lidar_only_models())} (e.g. "
+        "configs/default.py:lidar_only), or Scan Context"
+    )
+
+
 def takes(model, name: str) -> bool:
     """Whether `model` reads the input `name` (e.g. `RANGE_IMAGES`)."""
     return name in model_inputs(model)

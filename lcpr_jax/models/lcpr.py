@@ -49,6 +49,15 @@ class LCPRNet(nn.Module):
     # models/inputs.py: the arrays the forward reads (a subset of `branches` may ignore one).
     inputs = ("images", "points")
 
+    @nn.nowrap
+    def inputs_read(self) -> tuple[str, ...]:
+        """What these branches read (models/inputs.py): points alone for ("points",)."""
+        needs_images = any(b in self.branches for b in ("image", "fusion"))
+        needs_points = any(b in self.branches for b in ("points", "fusion"))
+        return tuple(
+            name for name, needed in (("images", needs_images), ("points", needs_points)) if needed
+        )
+
     def setup(self):
         use_image = any(b in self.branches for b in ("image", "fusion"))
         use_points = any(b in self.branches for b in ("points", "fusion"))

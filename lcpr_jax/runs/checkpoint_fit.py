@@ -11,6 +11,7 @@ import jax
 import numpy as np
 
 from lcpr_jax.errors import CheckpointError
+from lcpr_jax.models.inputs import reads_images
 
 
 def _shapes(tree) -> dict[str, tuple]:
@@ -22,7 +23,7 @@ def model_shapes(model, data_config) -> dict[str, tuple]:
     """{path: shape} of `model.init`'s params and batch_stats for `data_config`'s sizes,
     traced only (jax.eval_shape: no weights are computed)."""
     h, w = data_config.image_size
-    images = jax.ShapeDtypeStruct((1, h, w, 3), np.float32)
+    images = jax.ShapeDtypeStruct((1, h, w, 3), np.float32) if reads_images(model) else None
     points = jax.ShapeDtypeStruct((1, int(data_config.num_points), 3), np.float32)
     init = lambda i, p: model.init(jax.random.key(0), i, p, train=False)  # noqa: E731
     shaped = jax.eval_shape(init, images, points)

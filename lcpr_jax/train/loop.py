@@ -19,6 +19,7 @@ from tqdm import tqdm
 from lcpr_jax import multihost
 from lcpr_jax.errors import ConfigError, TrainingError
 from lcpr_jax.models import build_model
+from lcpr_jax.models.inputs import check_lidar_only
 from lcpr_jax.runs.checkpoints import Checkpoints
 from lcpr_jax.runs.config_store import write_config
 from lcpr_jax.train.devices import make_driver
@@ -115,6 +116,9 @@ def train_and_evaluate(config, workdir: str | os.PathLike, *, train_caches=None,
 
     schedule = make_schedule(t, total_steps)
     model = build_model(config.model)
+    for cache in [*train_caches, *val_caches]:  # a camera model on LiDAR-only data: one sentence
+        if cache.lidar_only:
+            check_lidar_only(model, cache.name, config.model.get("name", "lcpr"))
     init_key, step_key = jax.random.split(jax.random.PRNGKey(int(config.seed)))
     variables = init_variables(model, init_key, config.data.image_size, config.data.num_points)
     state = create_train_state(model, variables, make_optimizer(t, total_steps))

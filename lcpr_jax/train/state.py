@@ -10,6 +10,7 @@ import optax
 from flax.training import train_state
 
 from lcpr_jax.errors import ConfigError
+from lcpr_jax.models.inputs import reads_images
 
 OPTIMIZERS = ("sgd", "adam", "adamw")
 SCHEDULES = ("constant", "cosine", "warmup_cosine")
@@ -79,9 +80,10 @@ def create_train_state(model, variables: dict, tx: optax.GradientTransformation)
 
 
 def init_variables(model, rng: jax.Array, image_size, num_points: int) -> dict:
-    """Initialises the model on a batch of 2 zero frames (2 so BatchNorm sees a batch)."""
+    """Initialises the model on a batch of 2 zero frames (2 so BatchNorm sees a batch);
+    a model that reads no images (LiDAR-only) gets None, not zeros."""
     height, width = image_size
-    images = jnp.zeros((2, height, width, 3), jnp.float32)
+    images = jnp.zeros((2, height, width, 3), jnp.float32) if reads_images(model) else None
     points = jnp.zeros((2, num_points, 3), jnp.float32)
     # Random points: zeros would make FPS/kNN degenerate but shapes are all init needs.
     points = points + jax.random.normal(rng, points.shape) * 0.1

@@ -22,9 +22,9 @@ from lcpr_jax.models.inputs import check_inputs
 def _flatten_frames(batch: dict):
     """`[B, T, ...]` tuples -> `[B*T, ...]` frames, so the network runs once per step:
     (images, points, {"range_images": ...} when the batch has them, else {})."""
-    b, t = batch["images"].shape[:2]
+    b, t = batch["points"].shape[:2]
     flat = {k: v.reshape((b * t,) + v.shape[2:]) for k, v in batch.items()}
-    return flat.pop("images"), flat.pop("points"), flat
+    return flat.pop("images", None), flat.pop("points"), flat  # no images: LiDAR-only
 
 
 def check_model_inputs(config, model=None) -> None:
@@ -65,7 +65,7 @@ def make_train_step(config, schedule: optax.Schedule):
     def train_step(state, batch, rng, *, axis_name=None):
         model = build_model(model_config, axis_name=axis_name)
         images, points, extra = _flatten_frames(batch)
-        b, t = batch["images"].shape[:2]
+        b, t = batch["points"].shape[:2]
         rng = jax.random.fold_in(rng, state.step)
         if axis_name is not None:
             rng = jax.random.fold_in(rng, lax.axis_index(axis_name))

@@ -1,0 +1,50 @@
+"""Real KITTI geometry, LiDAR-only: train on KITTI odometry 05, validate on a held-apart part
+of it, evaluate 06 with the `loop` protocol (../shared/data/kitti-bev: BEV occupancy of the
+real scans lifted into point clouds, real poses, real revisits; read its README).
+
+  BEV=../shared/data/kitti-bev
+  python $BEV/to_generic.py 05 data/kitti-bev && python $BEV/to_generic.py 06 data/kitti-bev
+  python -m lcpr_jax.data.split_generic --root data/kitti-bev --sequence 05 --at 0.8
+  python train.py --config configs/kitti_bev.py:lidar_only --workdir runs/kitti_bev
+  python evaluate.py --workdir runs/kitti_bev --checkpoint best
+
+`split_generic` writes 05-train (the first 80 % of 05's frames) and 05-val (the rest) beside
+05, pointing at 05's scans (no copy). The sequences are LiDAR-only (no image column), so only
+the variants that read no images run: lidar_only (LCPR's point branch), pointnetvlad,
+overlap_transformer (range images of the lifted points), and Scan Context, e.g.
+  python train.py --config configs/kitti_bev.py:pointnetvlad --workdir runs/kitti_bev_pnv
+The untrained network and Scan Context: `evaluate.py --workdir DIR --checkpoint none`.
+The demo size (configs/default.py's "") by default; `:paper+lidar_only` for paper sizes,
+`:tiny+lidar_only` for a smoke run.
+
+Target run (issue 17): about 60 CPU-minutes of training, e.g. on this 2-core machine
+  python train.py --config configs/kitti_bev.py:lidar_only --workdir runs/kitti_bev \
+      --config.train.max_steps=600
+(the step count that fits depends on the load; README "Real KITTI geometry" has the figures).
+"""
+
+from configs import default
+
+
+def get_config(variant: str = ""):
+    parts = [p for p in (variant or "").split("+") if p]
+    config = default.get_config("+".join(parts))
+    d = config.data
+    d.format = "generic"
+    d.root = "data/kitti-bev"
+    d.cache_dir = ""  # data/kitti-bev/cache
+    d.lidar_only = True  # no image column anyway: says so, and refuses a camera model early
+    d.train_sequences = ("05-train",)
+    d.val_sequences = ("05-val",)
+    # About 4-6 thousand lifted points a frame, +-25 m: 4096 keeps most of them.
+    d.num_points = 4096 if "tiny" not in parts else 1024
+    d.point_scale = 25.0  # the clouds end at 25 m
+    d.augment = True
+    d.augment_color_jitter = 0.0  # no images
+    # KITTI scans at 10 Hz: 10 s keeps the same pass out of the positives, as on KITTI.
+    d.time_exclusion_s = 10.0
+    config.eval.protocol = "loop"
+    config.eval.sequences = ("06",)
+    config.eval.min_gap = 50  # frames, the loop protocol on KITTI (5 s at 10 Hz)
+    config.eval.d_pos = 5.0
+    return config

@@ -1,0 +1,224 @@
+"""LiDAR-only sequences (no `image` column, or data.lidar_only): read, prepared, trained and
+evaluated with no image anywhere (no file read or written, no array, no zeros), and a
+model that needs images stops with one sentence naming the sequence."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lcpr_jax.data import images as image_io
+from lcpr_jax.data import prepare as prepare_module
+from lcpr_jax.data.cache import SequenceCache
+from lcpr_jax.data.generic import read_generic_sequence
+from lcpr_jax.data.pipeline import ensure_caches
+from lcpr_jax.data.readers import read_sequence
+from lcpr_jax.errors import ConfigError, DataError
+from tests.data.fixtures import write_generic_sequence, write_kitti_sequence
+from tests.train.tiny_data import tiny_config
+
+NUM_PLACES = 6
+
+
+def write_lidar_only_sequence(root: Path, name: str = "00", num_frames: int = 36) -> Path:
+    """A generic sequence without an image column: a route that visits NUM_PLACES places
+    60 m apart in turn (a revisit every NUM_PLACES frames, 1 s apart), each place a fixed
+    random cloud plus per-frame noise, as .npy scans."""
+    rng = np.random.default_rng(5)
+    seq = Path(root) / name
+    (seq / "scans").mkdir(parents=True)
+    clouds = rng.normal(0.0, 10.0, (NUM_PLACES, 300, 3)).astype(np.float32)
+    rows = ["timestamp,x,y,z,qx,qy,qz,qw,scan"]
+    for i in range(num_frames):
+        place = i % NUM_PLACES
+        points = clouds[place] + rng.normal(0.0, 0.2, clouds[place].shape).astype(np.float32)
+        np.save(seq / "scans" / f"{i:04d}.npy", points)
+        x = 60.0 * place + rng.normal(0.0, 0.5)
+        rows.append(f"{float(i):.1f},{x:.3f},0,0,0,0,0,1,scans/{i:04d}.npy")
+    (seq / "poses.csv").write_text("\n".join(rows) + "\n")
+    return seq
+
+
+def lidar_config(root: Path, variant: str = "lidar_only"):
+    """The tiny config on a LiDAR-only generic folder: train and validate 00, evaluate 00."""
+    config = tiny_config(max_steps=2, batch_size=2)
+    if variant == "lidar_only":
+        config.model.branches = ("points",)
+    config.data.format = "generic"
+    config.data.root = str(root)
+    config.data.cache_dir = str(root / "cache")
+    config.data.train_sequences = ("00",)
+    config.data.val_sequences = ("00",)
+    config.data.d_neg = 30.0
+    config.data.time_exclusion_s = 3.0
+    config.data.augment = True  # colour jitter must not look for an image
+    config.eval.sequences = ("00",)
+    config.eval.min_gap = 3
+    config.eval.batch_size = 4
+    config.train.eval_every = 2
+    config.train.checkpoint_every = 2
+    return config
+
+
+@pytest.fixture
+def no_image_reads(monkeypatch):
+    """Any image read or decode fails the test."""
+
+    def refuse(*args, **kwargs):
+        raise AssertionError(f"an image was read: {args}")
+
+    monkeypatch.setattr(image_io, "read_image", refuse)
+    monkeypatch.setattr(image_io, "image_size", refuse)
+    monkeypatch.setattr(prepare_module, "read_image", refuse)
+    monkeypatch.setattr(prepare_module, "read_image_size", refuse)
+
+
+def _image_files(folder: Path) -> list[Path]:
+    return [p for p in folder.rglob("*") if "image" in p.name]
+
+
+def test_generic_without_image_column_reads_lidar_only(tmp_path):
+    write_lidar_only_sequence(tmp_path, num_frames=8)
+    seq = read_generic_sequence(tmp_path, "00")
+    assert len(seq) == 8 and not seq.has_images
+    assert all(f.image_path is None for f in seq.frames)
+    assert seq.read_scan(seq.frames[0].scan_path).shape == (300, 3)
+
+
+def test_read_images_false_ignores_images_of_any_reader(tmp_path):
+    """Generic with an image column, KITTI and the synthetic layout list LiDAR-only when
+    asked, and then need no image folder at all."""
+    write_generic_sequence(tmp_path / "generic", "run1", num_frames=4)
+    for image in (tmp_path / "generic" / "run1" / "images").iterdir():
+        image.unlink()  # not looked at
+    seq = read_sequence("generic", tmp_path / "generic", "run1", read_images=False)
+    assert not seq.has_images and len(seq) == 4
+    write_kitti_sequence(tmp_path / "kitti", "05", 6, image_hw=(4, 6), num_points=20)
+    image_dir = tmp_path / "kitti" / "sequences" / "05" / "image_2"
+    for image in image_dir.iterdir():
+        image.unlink()
+    image_dir.rmdir()
+    with pytest.raises(DataError, match="image_2"):
+        read_sequence("kitti", tmp_path / "kitti", "05")
+    seq = read_sequence("kitti", tmp_path / "kitti", "05", read_images=False)
+    assert not seq.has_images and len(seq) == 6
+
+
+def test_prepare_writes_no_image(tmp_path, no_image_reads):
+    write_lidar_only_sequence(tmp_path, num_frames=10)
+    config = lidar_config(tmp_path)
+    (cache,) = ensure_caches(config.data, ["00"])
+    assert cache.images is None and cache.lidar_only
+    assert cache.points.shape == (10, config.data.num_points, 3)
+    assert cache.path.name == f"00_{config.data.num_points}p"
+    assert cache.meta["lidar_only"] is True and cache.meta["image_size"] is None
+    assert _image_files(tmp_path / "cache") == []
+    reopened = SequenceCache.open(cache.path)
+    assert reopened.images is None
+    np.testing.assert_array_equal(reopened.points, cache.points)
+    (again,) = ensure_caches(config.data, ["00"])  # complete: only opened
+    assert again.meta["created"] == cache.meta["created"]
+
+
+def test_bad_lidar_only_input_gets_one_sentence(tmp_path):
+    seq = write_lidar_only_sequence(tmp_path, num_frames=6)
+    (seq / "scans" / "0003.npy").unlink()
+    with pytest.raises(DataError, match=r"scan .*0003\.npy: file not found"):
+        read_generic_sequence(tmp_path, "00")
+    np.save(seq / "scans" / "0003.npy", np.full((5, 3), np.nan, np.float32))
+    config = lidar_config(tmp_path)
+    with pytest.raises(DataError, match=r"scan .*0003\.npy: all 5 points are NaN"):
+        ensure_caches(config.data, ["00"])
+    lines = (seq / "poses.csv").read_text().splitlines()
+    (seq / "poses.csv").write_text("\n".join([lines[0].replace(",scan", ""), *lines[1:]]))
+    with pytest.raises(DataError, match=r"header lacks \['scan'\]"):
+        read_generic_sequence(tmp_path, "00")
+
+
+def test_a_name_found_nowhere_lists_the_sequences(tmp_path):
+    write_lidar_only_sequence(tmp_path, "05", num_frames=4)
+    write_lidar_only_sequence(tmp_path, "06", num_frames=4)
+    with pytest.raises(DataError, match=r"generic sequence '5': .*found .* are '05', '06'$"):
+        read_sequence("generic", tmp_path, "5")
+
+
+@pytest.mark.slow  # ~3 minutes on 2 busy cores: two compiles of the point branch
+def test_train_and_evaluate_lidar_only_end_to_end(tmp_path, no_image_reads, monkeypatch):
+    """Prepare, train 2 steps (with a validation), evaluate with the loop protocol: no
+    image anywhere, and the network is never handed one."""
+    from lcpr_jax.data.tuples import TupleBatches
+    from lcpr_jax.evaluation.run import evaluate
+    from lcpr_jax.models.lcpr import LCPRNet
+    from lcpr_jax.train.loop import train_and_evaluate
+
+    write_lidar_only_sequence(tmp_path)
+    config = lidar_config(tmp_path)
+    handed = []
+    real_call = LCPRNet.__call__
+
+    def spy(self, images, points, train=False):
+        handed.append(images)
+        return real_call(self, images, points, train)
+
+    monkeypatch.setattr(LCPRNet, "__call__", spy)
+    made = []
+    real_batch = TupleBatches.make_batch
+    monkeypatch.setattr(
+        TupleBatches, "make_batch", lambda s, e, b: made.append(real_batch(s, e, b)) or made[-1]
+    )
+    result = train_and_evaluate(config, tmp_path / "run")
+    assert result["step"] == 2
+    assert made and all(set(b) == {"points"} for b in made)
+    results = evaluate(config, tmp_path / "run", checkpoint="latest", progress=False)
+    methods = results["methods"]
+    assert {"LCPR", "LCPR (untrained)", "Scan Context"} <= set(methods)
+    for per_seq in methods.values():
+        assert 0.0 <= per_seq["00"]["max_f1"] <= 1.0
+    assert methods["Scan Context"]["00"]["max_f1"] > 0.5  # the places are distinct clouds
+    assert handed and all(images is None for images in handed)
+    assert _image_files(tmp_path / "cache") == []
+
+
+def test_camera_model_on_lidar_only_stops_naming_sequence_and_variants(tmp_path):
+    from lcpr_jax.evaluation.run import evaluate
+    from lcpr_jax.train.loop import train_and_evaluate
+
+    write_lidar_only_sequence(tmp_path, num_frames=12)
+    config = lidar_config(tmp_path, variant="default")  # image, points and fusion branches
+    pattern = (
+        r"sequence '00' is LiDAR-only \(no images\) but model.name='lcpr' with branches "
+        r"\('image', 'points', 'fusion'\) needs images; the variants that would run on it: "
+        r"lidar_only, pointnetvlad, overlap_transformer"
+    )
+    with pytest.raises(ConfigError, match=pattern):
+        train_and_evaluate(config, tmp_path / "run")
+    with pytest.raises(ConfigError, match=pattern):
+        evaluate(config, tmp_path / "run", checkpoint="none", progress=False)
+    config.model.name = "netvlad"
+    config.model.branches = ("image",)
+    with pytest.raises(ConfigError, match=r"sequence '00' is LiDAR-only .* model.name='netvlad'"):
+        evaluate(config, tmp_path / "run", checkpoint="none", progress=False)
+
+
+def test_loop_detector_takes_frames_without_images(tmp_path):
+    import jax
+
+    from lcpr_jax.evaluation.loop_detector import LoopDetector
+    from lcpr_jax.models import build_model
+    from lcpr_jax.train.state import init_variables
+
+    config = lidar_config(tmp_path)
+    model = build_model(config.model)
+    variables = init_variables(model, jax.random.key(0), config.data.image_size, 1024)
+    detector = LoopDetector(model, variables, config.data, threshold=10.0, min_gap=1)
+    rng = np.random.default_rng(0)
+    scan = rng.normal(0, 10, (500, 3)).astype(np.float32)
+    assert detector.add(None, scan) is None
+    match = detector.add(None, scan)
+    assert match is not None and match.index == 0
+    camera = build_model(lidar_config(tmp_path, variant="default").model)
+    cam_vars = init_variables(camera, jax.random.key(0), config.data.image_size, 1024)
+    with pytest.raises(DataError, match="loop detector image: None .* lidar_only, pointnetvlad"):
+        LoopDetector(camera, cam_vars, config.data).add(None, scan)
