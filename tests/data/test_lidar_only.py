@@ -222,3 +222,46 @@ def test_loop_detector_takes_frames_without_images(tmp_path):
     cam_vars = init_variables(camera, jax.random.key(0), config.data.image_size, 1024)
     with pytest.raises(DataError, match="loop detector image: None .* lidar_only, pointnetvlad"):
         LoopDetector(camera, cam_vars, config.data).add(None, scan)
+
+
+def test_split_generic_shares_files_and_splits_in_time(tmp_path):
+    from lcpr_jax.data.split_generic import split_generic
+
+    write_lidar_only_sequence(tmp_path, "05", num_frames=20)
+    assert split_generic(tmp_path, "05", at=0.75) == ("05-train", "05-val")
+    train = read_generic_sequence(tmp_path, "05-train")
+    val = read_generic_sequence(tmp_path, "05-val")
+    whole = read_generic_sequence(tmp_path, "05")
+    assert (len(train), len(val)) == (15, 5) and not train.has_images
+    assert [f.scan_path.resolve() for f in train.frames + val.frames] == [
+        f.scan_path.resolve() for f in whole.frames
+    ]
+    assert not (tmp_path / "05-train" / "scans").exists()  # no copy
+    with pytest.raises(ConfigError, match="--at 1.5"):
+        split_generic(tmp_path, "05", at=1.5)
+
+
+def test_kitti_bev_through_to_generic_prepares_lidar_only(shared_data, tmp_path):
+    """../shared/data/kitti-bev's converter output, every 100th frame of 06, prepared by the
+    configs/kitti_bev.py settings: a LiDAR-only cache of the real poses."""
+    import subprocess
+    import sys
+
+    from configs import kitti_bev
+
+    converter = shared_data / "kitti-bev" / "to_generic.py"
+    if not converter.is_file():
+        pytest.skip("../shared/data/kitti-bev (converter, BEV images) is not in ../shared/data")
+    subprocess.run(
+        [sys.executable, str(converter), "06", str(tmp_path), "--every", "100"],
+        check=True, capture_output=True, timeout=120,
+    )  # fmt: skip
+    config = kitti_bev.get_config("tiny+lidar_only")
+    config.data.root = str(tmp_path)
+    config.data.cache_dir = str(tmp_path / "cache")
+    (cache,) = ensure_caches(config.data, ["06"], progress=False)
+    poses = np.loadtxt(shared_data / "kitti-bev" / "06" / "pose.txt").reshape(-1, 3, 4)
+    assert cache.lidar_only and len(cache) == len(poses[::100])
+    np.testing.assert_allclose(cache.positions, poses[::100, :, 3], atol=1e-5)
+    assert np.isfinite(cache.points).all() and (np.abs(cache.points[..., :2]) <= 30.2).all()
+    assert _image_files(tmp_path) == []
