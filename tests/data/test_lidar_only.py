@@ -16,7 +16,7 @@ from lcpr_jax.data.generic import read_generic_sequence
 from lcpr_jax.data.pipeline import ensure_caches
 from lcpr_jax.data.readers import read_sequence
 from lcpr_jax.errors import ConfigError, DataError
-from tests.data.fixtures import write_generic_sequence, write_kitti_sequence
+from tests.data.fixtures import get_config, write_generic_sequence, write_kitti_sequence
 from tests.train.tiny_data import tiny_config
 
 NUM_PLACES = 6
@@ -209,7 +209,7 @@ def test_loop_detector_takes_frames_without_images(tmp_path):
     from lcpr_jax.models import build_model
     from lcpr_jax.train.state import init_variables
 
-    config = lidar_config(tmp_path)
+    config = get_config("tiny+pointnetvlad")  # LiDAR-only and quick to compile
     model = build_model(config.model)
     variables = init_variables(model, jax.random.key(0), config.data.image_size, 1024)
     detector = LoopDetector(model, variables, config.data, threshold=10.0, min_gap=1)
@@ -219,9 +219,8 @@ def test_loop_detector_takes_frames_without_images(tmp_path):
     match = detector.add(None, scan)
     assert match is not None and match.index == 0
     camera = build_model(lidar_config(tmp_path, variant="default").model)
-    cam_vars = init_variables(camera, jax.random.key(0), config.data.image_size, 1024)
     with pytest.raises(DataError, match="loop detector image: None .* lidar_only, pointnetvlad"):
-        LoopDetector(camera, cam_vars, config.data).add(None, scan)
+        LoopDetector(camera, None, config.data).add(None, scan)  # refused before the forward
 
 
 def test_split_generic_shares_files_and_splits_in_time(tmp_path):
