@@ -31,7 +31,10 @@ def inputs_read(model) -> tuple[str, ...]:
     its `inputs_read()` where its settings leave one unread (LCPR's `lidar_only` variant,
     branches ("points",), reads no images)."""
     narrow = getattr(model, "inputs_read", None)
-    return tuple(narrow()) if callable(narrow) else model_inputs(model)
+    if callable(narrow):
+        return tuple(narrow())
+    # A module that declares nothing (a test's toy network) is passed both, as always.
+    return model_inputs(model) if getattr(model, "inputs", None) is not None else POSITIONAL
 
 
 def reads_images(model) -> bool:
