@@ -281,6 +281,14 @@ def _data_config(size: str) -> ml_collections.ConfigDict:
     d.neighbour_positives = True
     # Sequences share one world frame (NCLT sessions, seasons): mine tuples across them.
     d.shared_world_frame = False
+    # Negatives: "random" beyond d_neg, or "hard": every train.mining_every steps the
+    # training frames are embedded with the current weights and each query's negatives come
+    # from its hard_negative_pool nearest (by descriptor) frames beyond d_neg, each slot a
+    # random negative instead with probability random_negative_fraction (lcpr_jax/data/mining.py).
+    d.mining = "random"
+    d.hard_negative_pool = 10
+    d.random_negative_fraction = 0.25
+    d.hard_positives = False  # hard mining: the positive farthest by descriptor, not a random one
     d.prefetch = 2
     # Reading and preparing (lcpr_jax.data.readers / prepare).
     d.seed = 0  # point resampling: frame i of a sequence uses the seed (seed, i)
@@ -319,6 +327,7 @@ def _train_config(size: str) -> ml_collections.ConfigDict:
     # Weight of one extra loss per branch descriptor (models with `descriptor_and_branches`,
     # i.e. late_fusion); 0 trains on the global descriptor alone.
     t.branch_loss_weight = 0.0
+    t.mining_every = 0  # data.mining "hard": steps between refreshes; 0: once an epoch
     t.log_every = 10
     t.eval_every = 0  # steps between validations; 0: once per epoch
     t.checkpoint_every = 0  # steps between checkpoints; 0: once per epoch

@@ -81,12 +81,46 @@ def batch_hard_mask(batch_size: int, tuple_size: int) -> jnp.ndarray:
     return jnp.where(same_tuple, frame_slot[None, :] >= 2, True)
 
 
-def batch_hard_loss(desc: jnp.ndarray, margin: float):
-    """Batch-hard triplet: for each anchor (query or positive of a tuple),
-    `[m + d(anchor, partner) - min over its negatives in the batch]+`, averaged.
+def batch_hard_masks(positions, groups, tuple_size: int, d_pos: float, d_neg: float):
+    """bool `[2B, B*T]` (positives, negatives) of each anchor in `batch_hard_loss`, from where
+    the batch's frames are.
 
-    The partner of a query is its positive and vice versa (the only frame of the
-    batch known to show the same place); see `batch_hard_mask` for negatives.
+    Args:
+      positions: float `[B*T, 3]` metres, the frames in batch order (tuple by tuple).
+      groups: int `[B*T]` mining group of each frame (frames of different groups are in
+        different world frames: their positions do not compare, they are other places).
+      tuple_size: T.
+    A frame is a positive of an anchor when it is in the anchor's group within `d_pos`
+    metres of it (the anchor itself excluded, its tuple partner always included); a negative
+    when it is in another group or farther than `d_neg`. Frames in between are neither.
+    """
+    n = positions.shape[0]
+    b = n // tuple_size
+    anchor_rows = jnp.concatenate([jnp.arange(b) * tuple_size, jnp.arange(b) * tuple_size + 1])
+    partner_rows = jnp.concatenate([jnp.arange(b) * tuple_size + 1, jnp.arange(b) * tuple_size])
+    sq = jnp.sum(jnp.square(positions[anchor_rows][:, None] - positions[None]), axis=-1)
+    same_group = groups[anchor_rows][:, None] == groups[None]
+    frames = jnp.arange(n)[None]
+    partner = frames == partner_rows[:, None]
+    pos = (same_group & (sq <= d_pos * d_pos) & (frames != anchor_rows[:, None])) | partner
+    neg = (~same_group | (sq > d_neg * d_neg)) & ~partner
+    return pos, neg
+
+
+def batch_hard_loss(
+    desc: jnp.ndarray,
+    margin: float,
+    positions: jnp.ndarray | None = None,
+    groups: jnp.ndarray | None = None,
+    d_pos: float = 0.0,
+    d_neg: float = 0.0,
+):
+    """Batch-hard triplet: for each anchor (query or positive of a tuple),
+    `[m + max over its positives d(anchor, p) - min over its negatives d(anchor, n)]+`.
+
+    Without `positions` the only positive of a query is its tuple's positive and vice versa,
+    and the negatives are `batch_hard_mask`'s. With `positions` (float `[B, T, 3]` metres)
+    and `groups` (int `[B, T]`) the batch knows where its frames are: `batch_hard_masks`.
 
     Args:
       desc: float32 `[B, T, D]`.
@@ -96,14 +130,37 @@ def batch_hard_loss(desc: jnp.ndarray, margin: float):
     q, p, _ = _split(desc)
     b, t, d = desc.shape
     anchors = jnp.concatenate([q, p], axis=0)  # [2B, D]
-    partners = jnp.concatenate([p, q], axis=0)
     frames = desc.reshape(b * t, d)
-    d_pos = safe_distance(anchors, partners)  # [2B]
     d_all = safe_distance(anchors[:, None], frames[None])  # [2B, B*T]
-    mask = batch_hard_mask(b, t)
-    d_neg = jnp.min(jnp.where(mask, d_all, jnp.inf), axis=1)
-    hinge = jnp.maximum(margin + d_pos - d_neg, 0.0)
+    if positions is None:
+        partners = jnp.concatenate([p, q], axis=0)
+        d_pos_term = safe_distance(anchors, partners)  # [2B]
+        neg_mask = batch_hard_mask(b, t)
+    else:
+        pos_mask, neg_mask = batch_hard_masks(
+            positions.reshape(b * t, -1), groups.reshape(b * t), t, d_pos, d_neg
+        )
+        d_pos_term = jnp.max(jnp.where(pos_mask, d_all, -jnp.inf), axis=1)
+    d_neg_term = jnp.min(jnp.where(neg_mask, d_all, jnp.inf), axis=1)
+    # An anchor whose batch holds no negative (impossible for mined tuples) adds nothing.
+    hinge = jnp.maximum(margin + d_pos_term - d_neg_term, 0.0)
     return jnp.mean(hinge), jnp.mean((hinge > 0).astype(jnp.float32))
+
+
+def tuple_distances(desc: jnp.ndarray) -> dict:
+    """What training is doing, loss-independently: mean descriptor distance of each tuple's
+    query to its positive (`pos_dist`) and to its nearest own negative (`neg_dist`).
+
+    Args:
+      desc: float32 `[B, T, D]`.
+    Returns:
+      {"pos_dist", "neg_dist"}: float32 scalars.
+    """
+    q, p, n = _split(desc)
+    return {
+        "pos_dist": jnp.mean(safe_distance(q, p)),
+        "neg_dist": jnp.mean(jnp.min(safe_distance(q[:, None], n), axis=1)),
+    }
 
 
 def get_loss(name: str):

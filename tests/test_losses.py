@@ -86,3 +86,73 @@ def test_unknown_loss_and_bad_shape():
         losses.get_loss("hinge")
     with pytest.raises(ConfigError, match=r"\[B, T, D\]"):
         losses.triplet_loss(jnp.zeros((2, 2, 4)), 0.5)
+
+
+def _hand_made_batch():
+    """2 tuples of T=3 on a line (x metres): tuple 0 = (0, 3, 100), tuple 1 = (4, 1, 30);
+    d_pos 5, d_neg 50. Frame rows: 0..2 tuple 0, 3..5 tuple 1."""
+    x = np.array([[0.0, 3.0, 100.0], [4.0, 1.0, 30.0]])
+    positions = np.zeros((2, 3, 3))
+    positions[..., 0] = x
+    return positions, np.zeros((2, 3), np.int32)
+
+
+def test_batch_hard_masks_from_hand_made_positions():
+    positions, groups = _hand_made_batch()
+    pos, neg = losses.batch_hard_masks(
+        jnp.asarray(positions.reshape(6, 3)), jnp.asarray(groups.reshape(6)), 3, 5.0, 50.0
+    )
+    pos, neg = np.asarray(pos), np.asarray(neg)
+    # anchors: q0 (x=0), q1 (x=4), p0 (x=3), p1 (x=1); frames x = 0, 3, 100, 4, 1, 30
+    np.testing.assert_array_equal(pos[0], [0, 1, 0, 1, 1, 0])  # q0: 3, 4, 1 within 5 m
+    np.testing.assert_array_equal(neg[0], [0, 0, 1, 0, 0, 0])  # only 100 is beyond 50 m
+    np.testing.assert_array_equal(pos[1], [1, 1, 0, 0, 1, 0])  # q1 at 4: 0, 3, 1
+    np.testing.assert_array_equal(neg[1], [0, 0, 1, 0, 0, 0])  # 30 m is neither
+    assert not (pos & neg).any()
+    # Another group: never a positive, always a negative, whatever the coordinates.
+    groups[1] = 1
+    pos, neg = losses.batch_hard_masks(
+        jnp.asarray(positions.reshape(6, 3)), jnp.asarray(groups.reshape(6)), 3, 5.0, 50.0
+    )
+    np.testing.assert_array_equal(np.asarray(pos)[0], [0, 1, 0, 0, 0, 0])
+    np.testing.assert_array_equal(np.asarray(neg)[0], [0, 0, 1, 1, 1, 1])
+
+
+def test_batch_hard_with_positions_never_takes_a_near_frame_as_negative():
+    positions, groups = _hand_made_batch()
+    x = _desc(2, 3, 8, seed=5)
+    # Tuple 1's query shows tuple 0's place (4 m away): position-blind batch_hard takes it as
+    # a negative at distance 0 (a full margin of loss); with positions it is a positive.
+    x[1, 0] = x[0, 0]
+    blind, _ = losses.batch_hard_loss(jnp.asarray(x), 0.5)
+    loss, active = losses.batch_hard_loss(
+        jnp.asarray(x), 0.5, jnp.asarray(positions), jnp.asarray(groups), 5.0, 50.0
+    )
+    # NumPy reference: hardest positive / hardest negative from the masks above.
+    frames = x.reshape(6, 8)
+    xs = positions.reshape(6, 3)[:, 0]
+    hinges = []
+    for row in (0, 3, 1, 4):  # q0, q1, p0, p1
+        partner = {0: 1, 3: 4, 1: 0, 4: 3}[row]
+        near = [j for j in range(6) if j != row and (abs(xs[j] - xs[row]) <= 5 or j == partner)]
+        far = [j for j in range(6) if abs(xs[j] - xs[row]) > 50 and j != partner]
+        dp = max(_np_dist(frames[row], frames[j]) for j in near)
+        dn = min(_np_dist(frames[row], frames[j]) for j in far)
+        hinges.append(max(0.5 + dp - dn, 0.0))
+    np.testing.assert_allclose(loss, np.mean(hinges), rtol=1e-5)
+    np.testing.assert_allclose(active, np.mean(np.array(hinges) > 0), rtol=1e-6)
+    assert float(blind) >= 0.5 and float(loss) != pytest.approx(float(blind))
+    grad = jax.grad(
+        lambda d: losses.batch_hard_loss(
+            d, 0.5, jnp.asarray(positions), jnp.asarray(groups), 5.0, 50.0
+        )[0]
+    )(jnp.asarray(x))
+    assert np.isfinite(np.asarray(grad)).all()
+
+
+def test_tuple_distances():
+    x = _desc(3, 4, 8, seed=2)
+    out = losses.tuple_distances(jnp.asarray(x))
+    np.testing.assert_allclose(out["pos_dist"], _np_dist(x[:, 0], x[:, 1]).mean(), rtol=1e-5)
+    want = _np_dist(x[:, :1], x[:, 2:]).min(1).mean()
+    np.testing.assert_allclose(out["neg_dist"], want, rtol=1e-5)

@@ -21,6 +21,7 @@ from scipy.spatial import cKDTree
 
 from lcpr_jax.data.augment import augment_points, jitter_colour
 from lcpr_jax.data.cache import SequenceCache
+from lcpr_jax.data.mining import MinedTuples
 from lcpr_jax.data.prefetch import Prefetcher
 from lcpr_jax.data.preprocess import model_inputs
 from lcpr_jax.data.range_cache import lidar_extras, range_image_params
@@ -133,10 +134,13 @@ class TupleBatches:
     """Batches of training tuples from opened caches.
 
     Each batch is {"images": float32 [B, T, H, W, 3] standardised, "points": float32
-    [B, T, P, 3] divided by data.point_scale, and "range_images" float32 [B, T, H', W'] when
-    data.range_image asks}, T = 2 + data.num_negatives in the order
+    [B, T, P, 3] divided by data.point_scale, "positions" float32 [B, T, 3] metres (relative
+    to the batch's first frame), "groups" int32 [B, T] mining group of each frame, and
+    "range_images" float32 [B, T, H', W'] when data.range_image asks},
+    T = 2 + data.num_negatives in the order
     query, positive, negatives. Batch b of epoch e depends only on (seed, e, b), so
-    `restore(state())` resumes mid-epoch exactly, with or without prefetching.
+    `restore(state())` resumes mid-epoch exactly, with or without prefetching. After
+    `set_mined` (hard mining) batches draw from the mined pool, which `state()` carries.
     An epoch is a shuffled pass over the queries; the last partial batch is dropped.
     """
 
@@ -184,6 +188,12 @@ class TupleBatches:
         )
         sizes = [len(c) for c in caches]
         self._offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+        # Mining group of every frame: positions of different groups do not compare.
+        shared = bool(data_config.get("shared_world_frame", False))
+        self.frame_groups = np.repeat(np.arange(len(caches)) * (not shared), sizes).astype(np.int32)
+        # Hard mining (lcpr_jax.data.mining): None until the first refresh (random tuples).
+        self.random_fraction = float(data_config.get("random_negative_fraction", 0.25))
+        self._mined: MinedTuples | None = None
         if len(self) == 0:
             raise DataError(
                 f"sequences {[c.name for c in caches]}: only {len(self.index.queries)} queries "
@@ -201,14 +211,35 @@ class TupleBatches:
     def epoch(self) -> int:
         return self._epoch
 
+    @property
+    def mined(self) -> MinedTuples | None:
+        return self._mined
+
+    def set_mined(self, mined: MinedTuples | None) -> None:
+        """Draws the following batches' negatives (and positives) from `mined`; None: random.
+
+        Call it between iterations (no `iterate_epoch` generator alive): batches already
+        made ahead by a prefetcher would otherwise have used the old pool.
+        """
+        if mined is not None and len(mined.negatives) != len(self.index.queries):
+            raise DataError(
+                f"mined tuples for {len(mined.negatives)} queries, these caches give "
+                f"{len(self.index.queries)}"
+            )
+        self._mined = mined
+
     def state(self) -> dict:
-        """Where the consumer is: {"epoch", "batch" (next batch of that epoch), ...}."""
-        return {
+        """Where the consumer is: {"epoch", "batch" (next batch of that epoch), ...}, and the
+        mined pool in force (so a resumed run draws the same tuples)."""
+        out = {
             "epoch": self._epoch,
             "batch": self._batch,
             "seed": self.seed,
             "batches_per_epoch": len(self),
         }
+        if self._mined is not None:
+            out["mined"] = self._mined.to_json()
+        return out
 
     def restore(self, state: dict) -> None:
         """Continues where `state()` was taken: the next batch is the one that would have come
@@ -220,6 +251,7 @@ class TupleBatches:
                 f"an epoch, these caches give {len(self)}"
             )
         self._epoch, self._batch = int(state["epoch"]), int(state["batch"])
+        self.set_mined(MinedTuples.from_json(state["mined"]) if state.get("mined") else None)
 
     def _order(self, epoch: int) -> np.ndarray:
         n = len(self.index.queries)
@@ -233,12 +265,31 @@ class TupleBatches:
         rng = np.random.default_rng([self.seed, epoch, batch, 1])
         picks = self._order(epoch)[batch * self.batch_size : (batch + 1) * self.batch_size]
         ids = np.empty((len(picks), self.tuple_size), np.int64)
-        idx = self.index
+        idx, mined = self.index, self._mined
         for row, k in enumerate(picks):
             ids[row, 0] = idx.queries[k]
-            ids[row, 1] = rng.choice(idx.positives[k])
-            ids[row, 2:] = idx.sample_negatives(rng, k, self.num_negatives)
+            if mined is None:
+                ids[row, 1] = rng.choice(idx.positives[k])
+                ids[row, 2:] = idx.sample_negatives(rng, k, self.num_negatives)
+            else:
+                ids[row, 1:] = self._mined_tuple(rng, k, mined)
         return ids, rng
+
+    def _mined_tuple(self, rng: np.random.Generator, k: int, mined: MinedTuples) -> np.ndarray:
+        """Positive and negatives of query number k from the mined pool: each negative slot is
+        a random negative with probability `data.random_negative_fraction`, otherwise one
+        of the query's hardest (distinct, drawn uniformly from its pool)."""
+        n = self.num_negatives
+        positive = mined.positives[k] if mined.positives is not None else -1
+        if positive < 0:
+            positive = rng.choice(self.index.positives[k])
+        pool = mined.negatives[k][mined.negatives[k] >= 0]
+        num_hard = min(int((rng.random(n) >= self.random_fraction).sum()), len(pool))
+        hard = rng.choice(pool, num_hard, replace=False)
+        # n distinct random negatives, so n - num_hard remain after dropping the hard ones.
+        rand = self.index.sample_negatives(rng, k, n)
+        rand = rand[~np.isin(rand, hard)][: n - num_hard]
+        return np.concatenate([[positive], hard, rand]).astype(np.int64)
 
     def _locate(self, gid: int):
         k = int(np.searchsorted(self._offsets, gid, side="right") - 1)
@@ -265,7 +316,15 @@ class TupleBatches:
             images[pos] = img
             points[pos] = pts
         images, points = model_inputs(images, points, self.point_scale)
-        batch = {"images": images, "points": points}
+        # Where the frames are (metres, relative to the batch's first frame so float32 keeps
+        # centimetres on UTM-sized coordinates) and their mining groups: batch_hard's masks.
+        where = self.index.positions[ids] - self.index.positions[ids[0, 0]]
+        batch = {
+            "images": images,
+            "points": points,
+            "positions": where.astype(np.float32),
+            "groups": self.frame_groups[ids],
+        }
         if self.with_range_images:
             # Not augmented: OverlapTransformer's descriptor does not change under a yaw
             # turn by whole columns, and a translation has no range-image equivalent.

@@ -26,8 +26,48 @@ def read_metrics(path: Path) -> list[dict]:
     return records
 
 
+def curve_series(records: list[dict]) -> dict[str, dict[str, tuple[list, list]]]:
+    """What each panel plots: {panel: {label: (steps, values)}} for panels "loss",
+    "triplets" (active fraction, mean positive / hardest-negative descriptor distance) and
+    "validation" (max F1 of the global descriptor and of each branch, Recall@1); plus
+    "mining": {"refresh": (steps, seconds)} where hard negatives were mined."""
+
+    def series(rows, key):
+        kept = [r for r in rows if isinstance(r.get(key), (int, float))]
+        return [r["step"] for r in kept], [r[key] for r in kept]
+
+    train = [r for r in records if "loss" in r]
+    val = [r for r in records if "val_max_f1" in r]
+    keys = sorted({k for r in train for k in r})
+    val_keys = sorted({k for r in val for k in r})
+    panels = {
+        # late_fusion's per-branch losses: a branch far below the others dominates (MinkLoc++).
+        "loss": {
+            k: series(train, k) for k in ["loss"] + [k for k in keys if k.startswith("loss_")]
+        },
+        "triplets": {
+            label: series(train, key)
+            for key, label in (
+                ("active", "active fraction"),
+                ("pos_dist", "d(query, positive)"),
+                ("neg_dist", "d(query, hardest negative)"),
+            )
+            if key in keys
+        },
+        "validation": {"max F1 (global)": series(val, "val_max_f1")},
+        "mining": {"refresh": series(records, "mining_s")},
+    }
+    for key in val_keys:
+        if key.startswith("val_max_f1_"):
+            panels["validation"][f"max F1 {key[len('val_max_f1_') :]}"] = series(val, key)
+    if "val_recall@1" in val_keys:
+        panels["validation"]["Recall@1 (global)"] = series(val, "val_recall@1")
+    return panels
+
+
 def plot_curves(workdir: str | Path, out: str | Path | None = None) -> Path:
-    """Loss (and active-triplet fraction) against step beside validation max F1 / Recall@1."""
+    """Loss, triplet statistics and validation max F1 (global and per branch) against step;
+    dotted vertical lines where hard negatives were mined."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -37,29 +77,26 @@ def plot_curves(workdir: str | Path, out: str | Path | None = None) -> Path:
     path = workdir / "metrics.jsonl"
     if not path.is_file():
         raise DataError(f"{path}: not found; train a run in {workdir} first")
-    records = read_metrics(path)
-    train = [r for r in records if "loss" in r]
-    val = [r for r in records if "val_max_f1" in r]
-    fig, (ax_loss, ax_val) = plt.subplots(1, 2, figsize=(10, 3.6))
-    ax_loss.plot([r["step"] for r in train], [r["loss"] for r in train], label="loss")
-    # late_fusion's per-branch losses: a branch far below the others dominates (MinkLoc++).
-    for key in sorted(k for k in (train[0] if train else {}) if k.startswith("loss_")):
-        ax_loss.plot([r["step"] for r in train], [r.get(key) for r in train], label=key)
-    if train and "active" in train[0]:
-        ax_loss.plot(
-            [r["step"] for r in train], [r["active"] for r in train], "--", label="active triplets"
-        )
-    ax_loss.set_xlabel("step")
-    ax_loss.set_title("training")
-    ax_loss.legend()
-    ax_loss.grid(alpha=0.3)
-    for key, label in (("val_max_f1", "max F1"), ("val_recall@1", "Recall@1")):
-        ax_val.plot([r["step"] for r in val], [r.get(key) for r in val], "o-", label=label)
-    ax_val.set_ylim(0, 1.02)
-    ax_val.set_xlabel("step")
-    ax_val.set_title("validation (loop protocol)")
-    ax_val.legend()
-    ax_val.grid(alpha=0.3)
+    panels = curve_series(read_metrics(path))
+    titles = {
+        "loss": "training loss",
+        "triplets": "triplets (descriptor distances)",
+        "validation": "validation (loop protocol)",
+    }
+    fig, axes = plt.subplots(1, 3, figsize=(15, 3.8))
+    refresh_steps = panels["mining"]["refresh"][0]
+    for ax, (name, title) in zip(axes, titles.items(), strict=True):
+        for label, (steps, values) in panels[name].items():
+            style = "o-" if name == "validation" else "-"
+            ax.plot(steps, values, style, label=label, markersize=3)
+        for step in refresh_steps:
+            ax.axvline(step, color="grey", linestyle=":", linewidth=0.8)
+        ax.set_xlabel("step")
+        ax.set_title(title)
+        if panels[name]:
+            ax.legend(fontsize=8)
+        ax.grid(alpha=0.3)
+    axes[2].set_ylim(0, 1.02)
     fig.tight_layout()
     out = Path(out) if out else workdir / "training_curves.png"
     fig.savefig(out, dpi=110)

@@ -38,22 +38,82 @@ def _open_caches(data_config, sequences):
 
 
 def validate(model, variables, caches, config, forward=None) -> dict:
-    """Mean over `caches` of loop-closure max F1 and Recall@1 (DESIGN.md section 3, `loop`)."""
+    """Mean over `caches` of loop-closure max F1 and Recall@1 (DESIGN.md section 3, `loop`)
+    of the global descriptor, and `val_max_f1_<branch>` of each branch descriptor when
+    `forward` returns {"global": ..., branch: ...} (`_make_val_forward`)."""
     from lcpr_jax.embed import embed_sequence, make_forward
     from lcpr_jax.retrieval.metrics import loop_closure_pr
 
     forward = forward or make_forward(model)
-    f1, r1 = [], []
+    scores: dict[str, list] = {}
     for cache in caches:
-        desc = embed_sequence(
+        out = embed_sequence(
             model, variables, cache, config.data, config.eval.batch_size, False, forward=forward
         )
-        result = loop_closure_pr(
-            desc, np.asarray(cache.positions), d_pos=config.eval.d_pos, min_gap=config.eval.min_gap
-        )
-        f1.append(result.max_f1)
-        r1.append(result.recall_at.get("1", float("nan")))
-    return {"val_max_f1": float(np.mean(f1)), "val_recall@1": float(np.mean(r1))}
+        out = out if isinstance(out, dict) else {"global": out}
+        for name, desc in out.items():
+            result = loop_closure_pr(
+                desc,
+                np.asarray(cache.positions),
+                d_pos=config.eval.d_pos,
+                min_gap=config.eval.min_gap,
+            )
+            key = "val_max_f1" if name == "global" else f"val_max_f1_{name}"
+            scores.setdefault(key, []).append(result.max_f1)
+            if name == "global":
+                scores.setdefault("val_recall@1", []).append(
+                    result.recall_at.get("1", float("nan"))
+                )
+    return {k: float(np.mean(v)) for k, v in scores.items()}
+
+
+def _make_val_forward(model):
+    """A jitted forward giving the global descriptor and, for a model of several branches
+    with `branch_descriptors`, each branch's (a collapsing or dominating branch shows)."""
+    from lcpr_jax.embed import make_forward
+
+    branches = tuple(getattr(model, "branches", ()) or ())
+    if len(branches) < 2 or not hasattr(model, "branch_descriptors"):
+        return make_forward(model)
+
+    def both(module, images, points, train=False, **extra):
+        return {
+            "global": module(images, points, train=train, **extra),
+            **module.branch_descriptors(images, points, train=train, **extra),
+        }
+
+    def forward(variables, images, points, **extra):
+        return model.apply(variables, images, points, train=False, method=both, **extra)
+
+    return make_forward(forward)
+
+
+def _mine(model, variables, caches, batches, config, forward) -> tuple[float, dict]:
+    """Embeds every training frame with `variables` (eval mode, sharded over processes) and
+    hands `batches` each query's hardest negatives; returns (seconds, values to log)."""
+    from lcpr_jax.data.mining import mine_hard
+    from lcpr_jax.embed import embed_sequence
+
+    start = time.perf_counter()
+    desc = np.concatenate(
+        [
+            embed_sequence(
+                model, variables, c, config.data, config.eval.batch_size, False, forward=forward
+            )
+            for c in caches
+        ]
+    )
+    mined = mine_hard(
+        batches.index,
+        desc,
+        int(config.data.get("hard_negative_pool", 10)),
+        hard_positives=bool(config.data.get("hard_positives", False)),
+    )
+    batches.set_mined(mined)
+    seconds = time.perf_counter() - start
+    nearest = mined.negatives[:, 0]
+    gap = np.linalg.norm(desc[batches.index.queries] - desc[nearest], axis=1)
+    return seconds, {"mining_s": seconds, "mined_neg_dist": float(np.mean(gap))}
 
 
 def _check_config(config) -> None:
@@ -84,9 +144,11 @@ def train_and_evaluate(config, workdir: str | os.PathLike, *, train_caches=None,
     Raises:
       ConfigError, CheckpointError, DataError, TrainingError (one sentence each).
     """
+    from lcpr_jax.data.mining import check_mining
     from lcpr_jax.data.tuples import TupleBatches
 
     _check_config(config)
+    mining = check_mining(config.data)
     workdir = Path(workdir)
     t = config.train
     ckpts = Checkpoints(workdir, config)
@@ -112,6 +174,10 @@ def train_and_evaluate(config, workdir: str | os.PathLike, *, train_caches=None,
             f"train.batch_size={t.batch_size}: the training sequences give no full batch of tuples"
         )
     total_steps = int(t.max_steps) or int(t.num_epochs) * steps_per_epoch
+    # Hard mining: refresh every `mining_every` steps (0: each epoch); the first span random.
+    mining_every = int(t.get("mining_every", 0)) or steps_per_epoch
+    if mining_every < 0:
+        raise ConfigError(f"train.mining_every={mining_every}: expected 0 (each epoch) or more")
 
     schedule = make_schedule(t, total_steps)
     model = build_model(config.model)
@@ -131,7 +197,14 @@ def train_and_evaluate(config, workdir: str | os.PathLike, *, train_caches=None,
     log = MetricsLog(workdir, resume_step=step) if main else _NoLog()
     driver = make_driver(make_train_step(config, schedule), t.driver, int(t.batch_size))
     dstate = driver.put_state(state)
-    forward = None
+    forward = mine_forward = None
+
+    def local_variables():
+        host = driver.get_state(dstate)
+        variables = {"params": host.params, "batch_stats": host.batch_stats}
+        if jax.process_count() > 1:  # each process embeds its frames locally
+            variables = multihost.local_copy(variables)
+        return variables
 
     def save(is_ckpt: bool, is_best: bool) -> None:
         host = driver.get_state(dstate)
@@ -160,7 +233,8 @@ def train_and_evaluate(config, workdir: str | os.PathLike, *, train_caches=None,
     last = {}
     try:
         while step < total_steps:
-            for batch in batches:
+            epoch_batches = batches.iterate_epoch()
+            for batch in epoch_batches:
                 dstate, metrics = driver.step(dstate, driver.put_batch(batch), step_key)
                 metrics = {k: float(v) for k, v in multihost.local_copy(metrics).items()}
                 if not metrics.pop("finite"):
@@ -195,12 +269,8 @@ def train_and_evaluate(config, workdir: str | os.PathLike, *, train_caches=None,
                 if val_caches and (
                     due or (not t.eval_every and end_of_epoch) or step == total_steps
                 ):
-                    host = driver.get_state(dstate)
-                    variables = {"params": host.params, "batch_stats": host.batch_stats}
-                    if jax.process_count() > 1:  # each process embeds its frames locally
-                        variables = multihost.local_copy(variables)
-                    forward = forward or _make_forward(model)
-                    last_val = validate(model, variables, val_caches, config, forward)
+                    forward = forward or _make_val_forward(model)
+                    last_val = validate(model, local_variables(), val_caches, config, forward)
                     log.write(step, last_val)
                     last_val_step = step
                     if main:
@@ -210,15 +280,28 @@ def train_and_evaluate(config, workdir: str | os.PathLike, *, train_caches=None,
                         )
                     if last_val["val_max_f1"] > best_f1:
                         best_f1, is_best = last_val["val_max_f1"], True
+                remine = mining == "hard" and step % mining_every == 0 and step < total_steps
+                if remine:
+                    # Batches made ahead used the old pool: stop this iteration first (its
+                    # position is kept), mine, and start again from the next batch; before
+                    # the checkpoint, so the checkpoint carries the new pool.
+                    epoch_batches.close()
+                    mine_forward = mine_forward or _make_forward(model)
+                    seconds, mined_log = _mine(
+                        model, local_variables(), train_caches, batches, config, mine_forward
+                    )
+                    log.write(step, mined_log)
+                    if main:
+                        bar.write(f"step {step}: mined hard negatives in {seconds:.1f} s")
                 due = t.checkpoint_every and step % t.checkpoint_every == 0
                 is_ckpt = bool(
                     due or (not t.checkpoint_every and end_of_epoch) or step == total_steps
                 )
                 if is_ckpt or is_best:
                     save(is_ckpt, is_best)
-                if is_ckpt or is_best or last_val_step == step:
+                if is_ckpt or is_best or last_val_step == step or remine:
                     tick = time.perf_counter()  # validation and saving are not throughput
-                if step >= total_steps:
+                if step >= total_steps or remine:
                     break
     finally:
         bar.close()

@@ -14,16 +14,21 @@ from jax import lax
 
 from lcpr_jax.data.range_cache import supplied_extras
 from lcpr_jax.errors import ConfigError
-from lcpr_jax.losses import get_loss
+from lcpr_jax.losses import get_loss, tuple_distances
 from lcpr_jax.models import build_model
 from lcpr_jax.models.inputs import check_inputs
+
+# Batch entries that say where the frames are: for the loss, not inputs of the network.
+GEOMETRY_KEYS = ("positions", "groups")
 
 
 def _flatten_frames(batch: dict):
     """`[B, T, ...]` tuples -> `[B*T, ...]` frames, so the network runs once per step:
     (images, points, {"range_images": ...} when the batch has them, else {})."""
     b, t = batch["images"].shape[:2]
-    flat = {k: v.reshape((b * t,) + v.shape[2:]) for k, v in batch.items()}
+    flat = {
+        k: v.reshape((b * t,) + v.shape[2:]) for k, v in batch.items() if k not in GEOMETRY_KEYS
+    }
     return flat.pop("images"), flat.pop("points"), flat
 
 
@@ -50,6 +55,7 @@ def make_train_step(config, schedule: optax.Schedule):
     # batch_hard mines negatives among all tuples of the batch: over devices, the global one.
     batch_wide = config.train.loss == "batch_hard"
     margin = float(config.train.margin)
+    d_pos, d_neg = float(config.data.d_pos), float(config.data.d_neg)
     model_config = config.model
     plain_model = build_model(model_config)  # for the checks; the step builds its own
     check_model_inputs(config, plain_model)
@@ -70,14 +76,28 @@ def make_train_step(config, schedule: optax.Schedule):
         if axis_name is not None:
             rng = jax.random.fold_in(rng, lax.axis_index(axis_name))
 
-        def tuples(desc):
-            desc = desc.reshape(b, t, -1)
+        def gathered(x):
             if axis_name is not None and batch_wide:
                 # Negatives from the whole global batch, as on one device. Every device
                 # then holds the global loss, and the gather's transpose sums the devices'
                 # cotangents, so the pmean of the gradients below is the global gradient.
-                desc = lax.all_gather(desc, axis_name, tiled=True)
-            return desc
+                x = lax.all_gather(x, axis_name, tiled=True)
+            return x
+
+        def tuples(desc):
+            return gathered(desc.reshape(b, t, -1))
+
+        geometry = {}
+        if batch_wide and "positions" in batch:
+            geometry = dict(
+                positions=gathered(batch["positions"]),
+                groups=gathered(batch["groups"]),
+                d_pos=d_pos,
+                d_neg=d_neg,
+            )
+
+        def loss_of(desc):
+            return loss_fn(tuples(desc), margin, **geometry)
 
         def compute_loss(params):
             variables = {"params": params, "batch_stats": state.batch_stats}
@@ -92,20 +112,20 @@ def make_train_step(config, schedule: optax.Schedule):
                 **extra,
             )
             desc, parts = out if branch_weight else (out, {})
-            loss, active = loss_fn(tuples(desc), margin)
+            loss, active = loss_of(desc)
             branch_losses = {
-                f"loss_{name}": loss_fn(tuples(part), margin)[0]
-                for name, part in sorted(parts.items())
+                f"loss_{name}": loss_of(part)[0] for name, part in sorted(parts.items())
             }
             total = loss + branch_weight * sum(branch_losses.values())
-            return total, (updates, active, branch_losses)
+            distances = tuple_distances(lax.stop_gradient(desc).reshape(b, t, -1))
+            return total, (updates, active, branch_losses, distances)
 
-        (loss, (updates, active, branch_losses)), grads = jax.value_and_grad(
+        (loss, (updates, active, branch_losses, distances)), grads = jax.value_and_grad(
             compute_loss, has_aux=True
         )(state.params)
         if axis_name is not None:
-            grads, loss, active, branch_losses = lax.pmean(
-                (grads, loss, active, branch_losses), axis_name
+            grads, loss, active, branch_losses, distances = lax.pmean(
+                (grads, loss, active, branch_losses, distances), axis_name
             )
         grad_norm = optax.tree.norm(grads)
         new_state = state.apply_gradients(
@@ -118,6 +138,7 @@ def make_train_step(config, schedule: optax.Schedule):
             "grad_norm": grad_norm,
             "learning_rate": jnp.asarray(schedule(state.step), jnp.float32),
             "active": active,
+            **distances,
             "finite": finite.astype(jnp.float32),
             **branch_losses,  # late_fusion: each branch's own loss, to spot a dominating modality
         }

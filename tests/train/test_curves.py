@@ -5,7 +5,7 @@ import json
 import pytest
 
 from lcpr_jax.errors import DataError
-from lcpr_jax.train.curves import main, plot_curves, read_metrics
+from lcpr_jax.train.curves import curve_series, main, plot_curves, read_metrics
 
 
 def _write(path, records, tail=""):
@@ -23,6 +23,23 @@ def test_plot_writes_a_png(tmp_path):
     )
     out = plot_curves(tmp_path)
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_series_show_triplet_statistics_branches_and_mining():
+    records = [
+        {"step": 1, "loss": 0.4, "active": 1.0, "pos_dist": 0.3, "neg_dist": 0.5},
+        {"step": 10, "loss": 0.2, "active": 0.5, "pos_dist": 0.2, "neg_dist": 0.9},
+        {"step": 10, "mining_s": 1.5, "mined_neg_dist": 0.4},
+        {"step": 10, "val_max_f1": 0.6, "val_max_f1_image": 0.2, "val_max_f1_points": 0.7},
+    ]
+    panels = curve_series(records)
+    assert panels["triplets"]["active fraction"] == ([1, 10], [1.0, 0.5])
+    assert panels["triplets"]["d(query, hardest negative)"] == ([1, 10], [0.5, 0.9])
+    assert panels["validation"]["max F1 (global)"] == ([10], [0.6])
+    assert panels["validation"]["max F1 image"] == ([10], [0.2])
+    assert panels["validation"]["max F1 points"] == ([10], [0.7])
+    assert panels["mining"]["refresh"] == ([10], [1.5])
+    assert panels["loss"]["loss"] == ([1, 10], [0.4, 0.2])  # the mining row is not a loss
 
 
 def test_torn_last_line_is_skipped_but_a_bad_middle_line_is_an_error(tmp_path):

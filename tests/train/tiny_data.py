@@ -59,3 +59,15 @@ def resume_config():
     """The config of the resume test: 2 epochs of 12 batches, checkpoints every 4 steps,
     validation every 8."""
     return tiny_config(max_steps=24, checkpoint_every=4, eval_every=8)
+
+
+def hard_mining_config():
+    """`resume_config` with hard mining every 6 steps (6, 12 = an epoch's end, 18) and the
+    position-aware batch_hard loss."""
+    config = resume_config()
+    config.data.mining = "hard"
+    config.data.hard_negative_pool = 4
+    config.data.hard_positives = True
+    config.train.mining_every = 6
+    config.train.loss = "batch_hard"
+    return config

@@ -1,6 +1,7 @@
 """Subprocess entry for the resume test: trains the tiny config on caches in CACHE_DIR.
 
 usage: tiny_run.py WORKDIR CACHE_DIR [KILL_AT_STEP | nan:STEP]
+With TINY_RUN_MINING=hard in the environment it trains `hard_mining_config()` instead.
 With KILL_AT_STEP the process SIGKILLs itself right after logging that step, i.e.
 after some checkpoints and before others, as an outside kill would. With nan:STEP
 the batch of that step holds NaN points (the same compiled step, a non-finite loss).
@@ -18,12 +19,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 from lcpr_jax.data.cache import SequenceCache, sequence_cache_dir  # noqa: E402
 from lcpr_jax.train import metrics_log  # noqa: E402
 from lcpr_jax.train.loop import train_and_evaluate  # noqa: E402
-from tests.train.tiny_data import resume_config  # noqa: E402
+from tests.train.tiny_data import hard_mining_config, resume_config  # noqa: E402
 
 
 def main():
     workdir, cache_dir = sys.argv[1], sys.argv[2]
-    config = resume_config()
+    hard = os.environ.get("TINY_RUN_MINING") == "hard"
+    config = hard_mining_config() if hard else resume_config()
     if len(sys.argv) > 3 and sys.argv[3].startswith("nan:"):
         from lcpr_jax.data import tuples
 
