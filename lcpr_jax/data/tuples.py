@@ -135,7 +135,7 @@ class TupleBatches:
 
     Each batch is {"images": float32 [B, T, H, W, 3] standardised, "points": float32
     [B, T, P, 3] divided by data.point_scale, "positions" float32 [B, T, 3] metres (relative
-    to the batch's first frame), "groups" int32 [B, T] mining group of each frame, and
+    to the first training frame), "groups" int32 [B, T] mining group of each frame, and
     "range_images" float32 [B, T, H', W'] when data.range_image asks},
     T = 2 + data.num_negatives in the order
     query, positive, negatives. Batch b of epoch e depends only on (seed, e, b), so
@@ -316,9 +316,10 @@ class TupleBatches:
             images[pos] = img
             points[pos] = pts
         images, points = model_inputs(images, points, self.point_scale)
-        # Where the frames are (metres, relative to the batch's first frame so float32 keeps
-        # centimetres on UTM-sized coordinates) and their mining groups: batch_hard's masks.
-        where = self.index.positions[ids] - self.index.positions[ids[0, 0]]
+        # Where the frames are (metres, relative to the first training frame, so float32
+        # keeps millimetres on UTM-sized coordinates, and every process of a multi-host run,
+        # whose batch_hard gathers all batches, uses one origin) and their mining groups.
+        where = self.index.positions[ids] - self.index.positions[0]
         batch = {
             "images": images,
             "points": points,

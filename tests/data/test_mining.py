@@ -94,7 +94,7 @@ def test_batches_carry_positions_and_groups(two_towns):
     batches = TupleBatches(two_towns, data_config(), 4, seed=0)
     batch = batches.make_batch(0, 0)
     ids, _ = batches.tuple_ids(0, 0)
-    want = batches.index.positions[ids] - batches.index.positions[ids[0, 0]]
+    want = batches.index.positions[ids] - batches.index.positions[0]
     np.testing.assert_allclose(batch["positions"], want, atol=1e-5)
     np.testing.assert_array_equal(batch["groups"], (ids >= len(two_towns[0])).astype(np.int32))
     shared = TupleBatches(two_towns, data_config(shared_world_frame=True), 4, seed=0)

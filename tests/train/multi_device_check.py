@@ -50,6 +50,13 @@ def main(branches: str, loss: str):
         }
         for _ in range(2)
     ]
+    if loss == "batch_hard":
+        # Positions that make some in-batch frames positives, some neither, some negatives:
+        # every device must gather the other devices' positions with their descriptors.
+        for batch in batches:
+            batch["positions"] = rng.uniform(0, 120, size=(b, t, 3)).astype(np.float32)
+            batch["positions"][:, 1] = batch["positions"][:, 0] + 1.0
+            batch["groups"] = np.zeros((b, t), np.int32)
     key = jax.random.PRNGKey(1)
     results, times = {}, {}
     for kind in ("single", "pmap", "shard_map"):
