@@ -9,7 +9,7 @@ from lcpr_jax.data.cache import SequenceCache
 from lcpr_jax.data.kitti import sequence_dir
 from lcpr_jax.data.prepare import prepare_sequence
 from lcpr_jax.data.range_cache import ensure_range_images, range_image_params
-from lcpr_jax.data.readers import read_sequence
+from lcpr_jax.data.readers import read_configured_sequence
 from lcpr_jax.errors import ConfigError
 
 
@@ -73,14 +73,7 @@ def ensure_caches(data_config, sequences, progress: bool = True) -> list[Sequenc
         ensure_synthetic(data_config, sequences, progress)
     caches = []
     for name in sequences:
-        seq = read_sequence(
-            data_config.format,
-            data_config.root,
-            name,
-            max_gap_factor=float(data_config.get("max_gap_factor", 5.0)),
-            allow_gaps=bool(data_config.get("allow_time_gaps", False)),
-            read_images=not bool(data_config.get("lidar_only", False)),
-        )
+        seq = read_configured_sequence(data_config, name)
         cache = prepare_sequence(
             seq,
             cache_root(data_config),

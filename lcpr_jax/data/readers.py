@@ -77,3 +77,18 @@ def read_sequence(
         allow_gaps=allow_gaps,
         read_images=read_images,
     )
+
+
+def read_configured_sequence(data_config, sequence: str, read_images: bool | None = None):
+    """`read_sequence` with the format, root and time-gap settings of `data_config`;
+    `read_images` None: as `data.lidar_only` says."""
+    if read_images is None:
+        read_images = not bool(data_config.get("lidar_only", False))
+    return read_sequence(
+        data_config.format,
+        data_config.root,
+        sequence,
+        max_gap_factor=float(data_config.get("max_gap_factor", 5.0)),
+        allow_gaps=bool(data_config.get("allow_time_gaps", False)),
+        read_images=read_images,
+    )

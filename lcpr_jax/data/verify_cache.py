@@ -142,16 +142,10 @@ def ensure_verify_scans(
 def open_verify_scans(data_config, caches: dict, voxel: float, progress: bool = True) -> dict:
     """{sequence: VerifyScans} for the opened `caches` ({sequence: SequenceCache}), reading
     each sequence with data_config's reader to build what is missing."""
-    from lcpr_jax.data.readers import read_sequence
+    from lcpr_jax.data.readers import read_configured_sequence
 
     out = {}
     for name, cache in caches.items():
-        seq = read_sequence(
-            data_config.format,
-            data_config.root,
-            name,
-            max_gap_factor=float(data_config.get("max_gap_factor", 5.0)),
-            allow_gaps=bool(data_config.get("allow_time_gaps", False)),
-        )
+        seq = read_configured_sequence(data_config, name, read_images=False)  # scans only
         out[name] = ensure_verify_scans(cache, seq, voxel, progress)
     return out
