@@ -170,7 +170,8 @@ def test_train_and_evaluate_lidar_only_end_to_end(tmp_path, no_image_reads, monk
     )
     result = train_and_evaluate(config, tmp_path / "run")
     assert result["step"] == 2
-    assert made and all(set(b) == {"points"} for b in made)
+    # Points and the geometry batch_hard reads (positions, groups); no image array at all.
+    assert made and all(set(b) == {"points", "positions", "groups"} for b in made)
     results = evaluate(config, tmp_path / "run", checkpoint="latest", progress=False)
     methods = results["methods"]
     assert {"LCPR", "LCPR (untrained)", "Scan Context"} <= set(methods)
