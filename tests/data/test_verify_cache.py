@@ -10,8 +10,6 @@ from lcpr_jax.data.verify_cache import META_FILE, ensure_verify_scans
 from lcpr_jax.errors import DataError
 from tests.evaluation.scenes import seen_from, street_scene
 
-pytest.importorskip("open3d", reason="the verification cache downsamples with Open3D")
-
 
 def _sequence(tmp_path, n=3, poses=True):
     frames = []

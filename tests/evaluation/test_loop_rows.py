@@ -3,7 +3,6 @@
 from types import SimpleNamespace
 
 import numpy as np
-import pytest
 
 from configs.default import get_config
 from lcpr_jax.data import verify_cache
@@ -11,8 +10,6 @@ from lcpr_jax.evaluation import report
 from lcpr_jax.evaluation.loop_rows import add_rows
 from lcpr_jax.evaluation.run import EvalSet
 from tests.evaluation.test_loops import _route
-
-pytest.importorskip("open3d", reason="verification registers scans with Open3D")
 
 
 def test_rows_scores_pose_errors_and_table(monkeypatch):

@@ -2,7 +2,6 @@
 the pose error of accepted true loops, and the PR numbers over the verified score."""
 
 import numpy as np
-import pytest
 
 from lcpr_jax.data.verify_cache import VerifyScans, downsample_with_normals
 from lcpr_jax.evaluation import verify
@@ -10,8 +9,6 @@ from lcpr_jax.evaluation.verified_search import ScanIndex, pose_errors, verify_n
 from lcpr_jax.retrieval import metrics
 from lcpr_jax.retrieval.search import Neighbours
 from tests.evaluation.scenes import seen_from, street_scene
-
-pytest.importorskip("open3d", reason="verification registers scans with Open3D")
 
 
 def _scans(clouds, poses) -> VerifyScans:

@@ -7,8 +7,6 @@ from lcpr_jax.data.verify_cache import downsample_with_normals
 from lcpr_jax.evaluation import verify
 from tests.evaluation.scenes import seen_from, street_scene
 
-pytest.importorskip("open3d", reason="verification registers scans with Open3D")
-
 
 def _pose(x, y, yaw_deg):
     T = verify.yaw_matrix(np.radians(yaw_deg))
