@@ -131,6 +131,15 @@ class LCPRNet(nn.Module):
         raw = self._raw_descriptors(images, points, train)
         return {name: l2_normalize(v) for name, v in raw.items()}
 
+    def descriptor_and_branches(
+        self, images: jax.Array, points: jax.Array, train: bool = False
+    ) -> tuple[jax.Array, dict[str, jax.Array]]:
+        """(global descriptor, branch_descriptors) from one forward pass, so training can add
+        a loss on each branch (`train.branch_loss_weight`) at no extra cost."""
+        raw = self._raw_descriptors(images, points, train)
+        fused = l2_normalize(jnp.concatenate([raw[name] for name in self.branches], axis=-1))
+        return fused, {name: l2_normalize(v) for name, v in raw.items()}
+
     def _raw_descriptors(self, images, points, train):
         out = {}
         if hasattr(self, "image_embed"):

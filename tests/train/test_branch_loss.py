@@ -97,3 +97,23 @@ def test_weight_on_a_model_without_branch_descriptors_is_named():
     config.train.branch_loss_weight = -1.0
     with pytest.raises(ConfigError, match="expected 0 or more"):
         steps.make_train_step(config, state.make_schedule(config.train, 10))
+
+
+def test_lcpr_descriptor_and_branches_is_its_descriptor_and_its_branches():
+    """LCPR takes branch losses too: one pass gives the same global and branch descriptors
+    as the two methods apart."""
+    config = default.get_config("tiny")
+    model = build_model(config.model)
+    variables = state.init_variables(
+        model, jax.random.PRNGKey(0), config.data.image_size, config.data.num_points
+    )
+    rng = np.random.default_rng(0)
+    h, w = config.data.image_size
+    images = rng.uniform(size=(2, h, w, 3)).astype(np.float32)
+    points = rng.normal(0, 0.2, size=(2, config.data.num_points, 3)).astype(np.float32)
+    fused, parts = model.apply(variables, images, points, method="descriptor_and_branches")
+    np.testing.assert_allclose(fused, model.apply(variables, images, points), atol=1e-6)
+    apart = model.apply(variables, images, points, method="branch_descriptors")
+    assert sorted(parts) == ["fusion", "image", "points"]
+    for name in parts:
+        np.testing.assert_allclose(parts[name], apart[name], atol=1e-6)
