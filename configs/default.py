@@ -340,7 +340,7 @@ def _train_config(size: str) -> ml_collections.ConfigDict:
     t.loss = {"paper": "triplet", "": "batch_hard"}.get(size, "lazy_triplet")
     t.margin = 0.5
     # Weight of one extra loss per branch descriptor (models with `descriptor_and_branches`,
-    # i.e. late_fusion); 0 trains on the global descriptor alone.
+    # lcpr and late_fusion); 0 trains on the global descriptor alone.
     t.branch_loss_weight = 0.0
     t.mining_every = 0  # data.mining "hard": steps between refreshes; 0: once an epoch
     t.log_every = 10

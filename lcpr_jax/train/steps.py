@@ -65,7 +65,7 @@ def make_train_step(config, schedule: optax.Schedule):
     if branch_weight and not hasattr(plain_model, "descriptor_and_branches"):
         raise ConfigError(
             f"train.branch_loss_weight={branch_weight}: model.name={model_config.name!r} has no "
-            "per-branch descriptors to train (only late_fusion has); set it to 0"
+            "per-branch descriptors to train (lcpr and late_fusion have); set it to 0"
         )
 
     def train_step(state, batch, rng, *, axis_name=None):
