@@ -72,6 +72,7 @@ def _build_lcpr(model_config, axis_name: str | None) -> LCPRNet:
         vlad_groups=int(m.vlad_groups),
         vlad_clusters=int(m.vlad_clusters),
         vlad_output_dim=int(m.vlad_output_dim),
+        image_standardise=bool(m.get("image_standardise", False)),
         axis_name=axis_name,
         **training_fields(m),
     )

@@ -17,6 +17,14 @@ BRANCHES = ("image", "points", "fusion")
 FUSION_STAGES = ("irffn", "concat")
 
 
+def standardise_per_image(images: jax.Array, eps: float = 1e-6) -> jax.Array:
+    """`[B, H, W, C]` -> each image and channel shifted to mean 0 and scaled to std 1
+    (`eps` keeps a uniform frame, such as a black one, finite)."""
+    mean = jnp.mean(images, axis=(1, 2), keepdims=True)
+    var = jnp.var(images, axis=(1, 2), keepdims=True)
+    return (images - mean) * jax.lax.rsqrt(var + eps)
+
+
 class LCPRNet(nn.Module):
     """The three-branch camera-LiDAR place descriptor (paper Fig. 2, DESIGN.md section 1).
 
@@ -44,6 +52,9 @@ class LCPRNet(nn.Module):
     vlad_groups: int = 8
     vlad_clusters: int = 64
     vlad_output_dim: int = 256
+    # Standardise each image per channel over its pixels before the image branch (not in the
+    # paper): a pass at dusk and one at noon then differ less than their exposures do.
+    image_standardise: bool = False
     axis_name: str | None = None
     bn_momentum: float = 0.9  # every BatchNorm's running statistics, Flax convention
     init_scheme: str = "flax"  # Dense/Conv initialisers: "flax" | "torch" (models/init.py)
@@ -143,6 +154,8 @@ class LCPRNet(nn.Module):
     def _raw_descriptors(self, images, points, train):
         out = {}
         if hasattr(self, "image_embed"):
+            if self.image_standardise:
+                images = standardise_per_image(images)
             image_tokens = self.image_encoder(self.image_embed(images, train), train)
             if "image" in self.branches:
                 out["image"] = self.image_vlad(image_tokens, train)
