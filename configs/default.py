@@ -200,6 +200,10 @@ def _model_config(size: str) -> ml_collections.ConfigDict:
     # Image branch: Conv-Patch Embedding.
     m.conv_channels = 16
     m.patch_size = 8
+    # Standardise each image over its own pixels before the image branch (not in the paper,
+    # off at `paper` and `tiny`): on the demo the image branch then generalises across towns
+    # and lighting (its max F1 on towns 02/08/09: 0.15-0.26, was 0.10-0.17; README, Train).
+    m.image_standardise = size == ""
     # Token width D shared by both modalities and the fusion branch.
     m.token_dim = 256
     m.num_heads = 4
@@ -260,13 +264,21 @@ def _data_config(size: str) -> ml_collections.ConfigDict:
     d.root = "data/synthetic"
     # Sequences the synthetic world writes under `root` on first use:
     # (sequence id, preset, world seed, frames). Same seed = same town.
+    # One training town of 400 frames taught the network that town: trained, the fused
+    # descriptor scored 0.153 max F1 on town 02, below the untrained network's 0.321.
+    # Six towns of several presets (1400 frames) give it 0.567 (README, Train).
     d.synthetic_sequences = (
-        ("00", "urban-loop", 0, 400),  # training town
+        ("00", "urban-loop", 0, 400),  # training towns: 00, 03-07
         ("01", "urban-loop", 1, 300),  # validation town
         ("02", "urban-loop", 2, 400),  # evaluation town (reverse revisits: configs/cross_scene.py)
+        ("03", "urban-loop", 3, 200),
+        ("04", "urban-reverse", 4, 200),
+        ("05", "urban-offset", 5, 200),
+        ("06", "urban-loop", 6, 200),
+        ("07", "urban-rain", 7, 200),
     )
     d.cache_dir = ""  # empty: <root>/cache
-    d.train_sequences = ("00",)
+    d.train_sequences = ("00", "03", "04", "05", "06", "07")
     d.val_sequences = ("01",)
     # Inputs of the network (DESIGN.md section 1).
     d.image_size = (96, 320)  # (H, W)
@@ -357,7 +369,11 @@ def _train_config(size: str) -> ml_collections.ConfigDict:
         t.learning_rate = 1e-3
         t.weight_decay = 1e-4
         t.batch_size = 8
-        t.num_epochs = 4
+        # 200 steps (about 1.1 epochs of the six towns), validated every 50: the fused
+        # descriptor's validation max F1 peaked at step 100-200 in the runs of the README.
+        t.max_steps = 200
+        t.eval_every = 50
+        t.checkpoint_every = 50
     return t
 
 
