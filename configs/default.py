@@ -276,6 +276,10 @@ def _data_config(size: str) -> ml_collections.ConfigDict:
         ("05", "urban-offset", 5, 200),
         ("06", "urban-loop", 6, 200),
         ("07", "urban-rain", 7, 200),
+        # More evaluation towns, generated only when asked for:
+        #   python evaluate.py --workdir runs/demo --sequences 02 08 09
+        ("08", "urban-loop", 8, 300),
+        ("09", "urban-loop", 9, 300),
     )
     d.cache_dir = ""  # empty: <root>/cache
     d.train_sequences = ("00", "03", "04", "05", "06", "07")
