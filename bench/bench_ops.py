@@ -5,7 +5,8 @@
 Clouds are the KITTI sample scans of ../shared/data when they are there (random subsets,
 divided by 50 as the network sees them), else Gaussian blobs. Prints a table (ms per cloud:
 median and minimum over rounds in which the methods alternate; on a busy machine the minimum
-is the better estimate of the unloaded cost) and one JSON line. Open3D and PyTorch rows are
+is the better estimate of the unloaded cost; the minimum CPU time of this process, all its
+threads, is the steadiest one there) and one JSON line. Open3D and PyTorch rows are
 left out where those packages are not installed, and the jaxkd row (a kd-tree in pure JAX,
 `pip install jaxkd`) where it is not. The second grouping stage's shape is
 `--points 512 --samples 256`. (jaxknn, the other JAX kd-tree on the package index, needs
@@ -113,17 +114,26 @@ def make_methods(clouds: np.ndarray, centres: np.ndarray, num_samples: int, k: i
 
 
 def time_batch(clouds, centres, num_samples, k, rounds):
-    """(kind, median, min) ms per cloud of each method, alternating methods within a round."""
+    """(kind, median, min, min CPU) ms per cloud of each method, alternating methods in a round.
+
+    The CPU time is this process's (all its threads), the steadier figure on a shared
+    machine: other jobs stretch the wall clock, not the work done.
+    """
     methods = make_methods(clouds, centres, num_samples, k)
     for _, fn in methods.values():
         fn()  # compile / warm up
     samples = {name: [] for name in methods}
+    cpu = {name: [] for name in methods}
     for _ in range(rounds):
         for name, (_, fn) in methods.items():
-            start = time.perf_counter()
+            start, start_cpu = time.perf_counter(), time.process_time()
             fn()
+            cpu[name].append((time.process_time() - start_cpu) * 1e3 / len(clouds))
             samples[name].append((time.perf_counter() - start) * 1e3 / len(clouds))
-    return {name: (methods[name][0], statistics.median(v), min(v)) for name, v in samples.items()}
+    return {
+        name: (methods[name][0], statistics.median(v), min(v), min(cpu[name]))
+        for name, v in samples.items()
+    }
 
 
 def numpy_fps(points: np.ndarray, num_samples: int) -> np.ndarray:
@@ -184,14 +194,16 @@ def main():
         base = {"fps": fps_base, "knn": times["SciPy cKDTree build+query"]}
         print(f"\nbatch {batch}")
         print(
-            f"{'method':36s} {'median':>8s} {'min':>8s} {'speed-up vs Open3D FPS / cKDTree':>34s}"
+            f"{'method':36s} {'median':>8s} {'min':>8s} {'min CPU':>8s} "
+            f"{'speed-up vs Open3D FPS / cKDTree (median, min, CPU)':>44s}"
         )
-        for name, (kind, med, low) in times.items():
-            ratio = f"{base[kind][1] / med:.2f}x (min {base[kind][2] / low:.2f}x)"
-            print(f"{name:36s} {med:8.2f} {low:8.2f} {ratio:>34s}")
+        for name, (kind, med, low, cpu) in times.items():
+            b = base[kind]
+            ratio = f"{b[1] / med:.2f}x ({b[2] / low:.2f}x, CPU {b[3] / cpu:.2f}x)"
+            print(f"{name:36s} {med:8.2f} {low:8.2f} {cpu:8.2f} {ratio:>44s}")
         result[f"batch{batch}"] = {
-            name: {"median_ms": round(med, 3), "min_ms": round(low, 3)}
-            for name, (_, med, low) in times.items()
+            name: {"median_ms": round(med, 3), "min_ms": round(low, 3), "min_cpu_ms": round(cpu, 3)}
+            for name, (_, med, low, cpu) in times.items()
         }
     print(json.dumps(result))
 

@@ -1,8 +1,8 @@
 """FPS and kNN for export: the same indices as `lcpr_jax.ops`, written for a symbolic batch.
 
 `lcpr_jax.ops.farthest_point_sample` groups the batch two clouds at a time and
-`lcpr_jax.ops.knn_indices` selects through a min tree in a `fori_loop` of scatters; both
-need a batch size known while tracing (`min(2, B)`, per-cloud `lax.map`). These versions
+`lcpr_jax.ops.knn_indices` selects through a min tree in a `lax.scan` of scatters; both
+need a batch size known while tracing (`min(2, B)`, `lax.map` over groups of clouds). These versions
 run the whole batch in one loop over the samples and select neighbours with `top_k`, whose
 ONNX counterpart (TopK) also breaks ties by the lower index. tests/export compares their
 indices with the ops.

@@ -28,8 +28,9 @@ SUBSTITUTED = {
     "farthest_point_sample": "ops.fps groups the batch two clouds at a time (needs a concrete "
     "batch size); rewritten as one lax.scan over the samples for the whole batch (ONNX: a "
     "Loop whose body reads the last pick by a one-hot sum and picks by ArgMax)",
-    "knn_indices": "ops.knn selects through a min tree in a fori_loop of per-cloud scatters "
-    "(needs a concrete batch size); rewritten as direct distances + top_k (ONNX TopK)",
+    "knn_indices": "ops.knn selects through a min tree in a lax.scan of scatters, a few "
+    "clouds at a time (needs a concrete batch size); rewritten as direct distances + top_k "
+    "(ONNX TopK)",
     "azimuth_order": "stable argsort written as top_k over all centres (ONNX TopK, ties by "
     "the lower index)",
 }

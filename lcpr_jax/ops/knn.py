@@ -1,4 +1,12 @@
-"""Exact k nearest neighbours under jit: brute-force distances, selection by a min tree."""
+"""Exact k nearest neighbours under jit: one pass of block minima, then k rounds of a min tree.
+
+Layout (chosen by measurement on XLA's CPU backend, jax 0.10): the pass over all query-point
+pairs keeps the queries on the minor axis, where XLA vectorises the fused distance and the
+minimum over each block of points without storing the `[S, N]` distances; the k rounds keep
+each query's tree row-contiguous, so a round gathers one contiguous group of block minima and
+one contiguous block of coordinates per query. The whole batch's pass runs at once (inside
+a `lax.map` body the same fusion ran 2x slower); the rounds run a few clouds at a time.
+"""
 
 from functools import partial
 
@@ -8,78 +16,99 @@ from jax import lax
 
 from lcpr_jax.ops.distance import squared_distance
 
-# Points per leaf block and leaf blocks per upper block of the min tree.
-_BLOCK = 32
-_GROUP = 16
-# Queries per chunk of the distance pass (a chunk's distances are written while in cache).
-_CHUNK = 64
+# Sentinel above every distance's bit pattern (+inf is 0x7f800000, NaN 0x7fc00000).
+_BIG = jnp.iinfo(jnp.int32).max
 
 
-def _sq_dists(queries: jax.Array, coords: jax.Array) -> jax.Array:
-    """`[q, 3]` queries, `[3, M]` coordinate rows -> float32 `[q, M]`, summed x, y, z in order.
+def _config(num_points: int) -> tuple[int, int, int]:
+    """(points per block, blocks per group, clouds per round batch) for N points.
 
-    Direct differences, not |q|^2 - 2 q.p + |p|^2, which cancels on LiDAR coordinates.
+    Measured at k = 32 (16 clouds): 8192 points 32 / 16 / 2, 512 points 16 / 8 / 4.
     """
-    dx = queries[:, 0:1] - coords[0][None]
-    dy = queries[:, 1:2] - coords[1][None]
-    dz = queries[:, 2:3] - coords[2][None]
-    return squared_distance(dx, dy, dz)
+    if num_points >= 2048:
+        return 32, 16, 2
+    return 16, 8, 4
 
 
-def _first_equal(values: jax.Array, target: jax.Array) -> jax.Array:
-    """Lowest column of each row of `[R, M]` equal to `target` `[R]`: int32 `[R]`."""
-    m = values.shape[-1]
-    lane = jnp.arange(m, dtype=jnp.int32)
-    return jnp.minimum(jnp.min(jnp.where(values == target[:, None], lane, m), axis=-1), m - 1)
+def _distance_bits(dx: jax.Array, dy: jax.Array, dz: jax.Array) -> jax.Array:
+    """`dx*dx + dy*dy + dz*dz` rounded as NumPy rounds it, as int32 bits.
 
-
-def _nearest(dist: jax.Array, k: int) -> jax.Array:
-    """Columns of the `k` smallest entries of each row of `[R, M]`, nearest first: int32 `[R, k]`.
-
-    `lax.top_k` keeps the lower index first among equal values.
+    The bits of a float32 >= 0 order as the values do (+inf and NaN above every finite one),
+    so the min tree compares integers, which XLA's CPU backend reduces faster than floats.
     """
-    _, idx = lax.top_k(-dist, k)
-    return idx.astype(jnp.int32)
+    return lax.bitcast_convert_type(squared_distance(dx, dy, dz), jnp.int32)
 
 
-def _min_tree_select(dist: jax.Array, k: int) -> jax.Array:
-    """Same result as `_nearest` for `[R, nb, _BLOCK]` distances, without a sort.
+def _first(values: jax.Array, target: jax.Array) -> jax.Array:
+    """Lowest position along the last axis where `values` equals `target[..., None]`."""
+    n = values.shape[-1]
+    lane = lax.broadcasted_iota(jnp.int32, values.shape, values.ndim - 1)
+    return jnp.min(jnp.where(values == target[..., None], lane, n), axis=-1)
 
-    On CPU `lax.top_k` costs several microseconds per row whatever k; here k rounds each take
-    the smallest remaining entry through a two-level tree of minima (upper blocks of
-    `_GROUP` leaf blocks, leaf blocks of `_BLOCK` points), taking the first block and the
-    first lane that hold it, so equal distances come out by the lowest index. Every
-    comparison reads the one stored `dist`, so the tree and the leaves always agree.
+
+def _block_minima(queries, points, block: int, width: int):
+    """Per query the minimum distance bits of each block and of each group of blocks.
+
+    `queries` `[C, S, 3]`, `points` `[C, P, 3]` with P a whole number of groups: returns
+    `leaves` int32 `[C, S, P / block / width, width]` and `upper` `[C, S, P / block / width]`.
     """
-    rows_n, nb, _ = dist.shape
-    ns = -(-nb // _GROUP)
-    leaf_min = jnp.pad(dist.min(axis=2), ((0, 0), (0, ns * _GROUP - nb)), constant_values=jnp.inf)
-    upper_min = leaf_min.reshape(rows_n, ns, _GROUP).min(axis=2)
-    rows = jnp.arange(rows_n)
-    lane = jnp.arange(_BLOCK, dtype=jnp.int32)
-    group_lane = jnp.arange(_GROUP, dtype=jnp.int32)
+    c, s, _ = queries.shape
+    num_blocks = points.shape[1] // block
+    coords = jnp.moveaxis(points, 2, 0).reshape(3, c, num_blocks, block)
+    q = jnp.moveaxis(queries, 2, 0)  # [3, C, S]
+    # Materialised first: with the transposes fused into it, the pass is not vectorised.
+    coords, q = lax.optimization_barrier((coords, q))
+    diff = [coords[i][..., None] - q[i][:, None, None] for i in range(3)]  # [C, nb, block, S]
+    leaves = _distance_bits(*diff).min(axis=2)  # [C, nb, S]
+    upper = leaves.reshape(c, num_blocks // width, width, s).min(axis=2)
+    leaves = jnp.swapaxes(leaves, 1, 2).reshape(c, s, num_blocks // width, width)
+    return leaves, jnp.swapaxes(upper, 1, 2)
 
-    def take_one(i, carry):
-        dist, leaf_min, upper_min, out = carry
-        best = upper_min.min(axis=1)  # [R]
-        upper = _first_equal(upper_min, best)
-        leaves = jnp.take_along_axis(leaf_min.reshape(rows_n, ns, _GROUP), upper[:, None, None], 1)
-        leaves = leaves[:, 0]  # [R, GROUP]
-        in_group = _first_equal(leaves, best)
-        block = upper * _GROUP + in_group
-        row = dist[rows, block]  # [R, BLOCK]
-        pos = _first_equal(row, best)
-        # Taken entries become +inf so the next round finds the next one.
-        row = jnp.where(lane == pos[:, None], jnp.inf, row)
-        dist = dist.at[rows, block].set(row)
-        new_leaf = row.min(axis=1)
-        leaf_min = leaf_min.at[rows, block].set(new_leaf)
-        leaves = jnp.where(group_lane == in_group[:, None], new_leaf[:, None], leaves)
-        upper_min = upper_min.at[rows, upper].set(leaves.min(axis=1))
-        return dist, leaf_min, upper_min, out.at[:, i].set(block * _BLOCK + pos)
 
-    out = jnp.zeros((rows_n, k), jnp.int32)
-    return lax.fori_loop(0, k, take_one, (dist, leaf_min, upper_min, out))[3]
+def _select(queries, blocks, leaves, upper, k: int, block: int):
+    """k rounds of the min tree: int32 `[C, S, k]`, nearest first, ties by the lowest index.
+
+    Each round takes the smallest (distance, index) pair not taken yet. Every entry of the
+    tree is the minimum distance over the untaken points below it; a point's index orders
+    the blocks and groups, so the first group and block holding the minimum hold its lowest
+    index. Untaken points are those after the last taken pair in (distance, index) order,
+    so the taken ones need no mark; only the chosen block's leaf and group entry change.
+    Distances are recomputed from the block's coordinates with the same rounding as the
+    first pass, so both agree bit for bit.
+    """
+    c, s, num_groups, width = leaves.shape
+    cloud = jnp.arange(c)[:, None]
+    row = jnp.arange(s)[None]
+    lane = jnp.arange(block, dtype=jnp.int32)
+    slot = jnp.arange(width, dtype=jnp.int32)
+    group_rows = leaves.reshape(c * s * num_groups, width)
+    coords = blocks.reshape(c * num_groups * width, 3 * block)
+    qx, qy, qz = (queries[..., i : i + 1] for i in range(3))
+
+    def take_one(carry, _):
+        leaves, upper, last_d, last_i = carry
+        best = upper.min(axis=-1)  # [C, S]
+        group = _first(upper, best)
+        in_group = leaves.reshape(group_rows.shape)[(cloud * s + row) * num_groups + group]
+        slot_taken = _first(in_group, best)
+        blk = group * width + slot_taken
+        pts = coords[cloud * (num_groups * width) + blk].reshape(c, s, 3, block)
+        d = _distance_bits(pts[:, :, 0] - qx, pts[:, :, 1] - qy, pts[:, :, 2] - qz)
+        index = blk[..., None] * block + lane
+        ld, li, b = last_d[..., None], last_i[..., None], best[..., None]
+        untaken = (d > ld) | ((d == ld) & (index > li))
+        pos = _first(jnp.where(untaken, d, _BIG), best)
+        taken = blk * block + pos
+        left = (d > b) | ((d == b) & (lane > pos[..., None]))
+        new_leaf = jnp.where(left, d, _BIG).min(axis=-1)
+        new_upper = jnp.where(slot == slot_taken[..., None], new_leaf[..., None], in_group)
+        leaves = leaves.at[cloud, row, group, slot_taken].set(new_leaf)
+        upper = upper.at[cloud, row, group].set(new_upper.min(axis=-1))
+        return (leaves, upper, best, taken), taken
+
+    start = jnp.full((c, s), -1, jnp.int32)
+    _, out = lax.scan(take_one, (leaves, upper, start, start), None, length=k)
+    return jnp.moveaxis(out, 0, 2)
 
 
 @partial(jax.jit, static_argnames=("k",))
@@ -95,8 +124,8 @@ def knn_indices(queries: jax.Array, points: jax.Array, k: int) -> jax.Array:
       increasing order, equal distances by the lowest point index, so a query that is one of
       the points finds itself first (the lowest index among its duplicates).
 
-    Clouds are processed one after another; each holds its `[S, N]` distances (16 MiB for
-    512 queries among 8192 points) while its neighbours are selected.
+    Holds `[B, S, N / 16]` block minima (8 MiB for 16 clouds of 512 queries among 8192
+    points), never the `[S, N]` distances.
     """
     if queries.ndim != 3 or queries.shape[-1] != 3 or points.ndim != 3 or points.shape[-1] != 3:
         raise ValueError(
@@ -112,28 +141,29 @@ def knn_indices(queries: jax.Array, points: jax.Array, k: int) -> jax.Array:
     if not 1 <= k <= num_points:
         raise ValueError(f"knn_indices: k={k}, want 1 <= k <= N={num_points}")
 
-    num_blocks = -(-num_points // _BLOCK)
-    # k rounds of the min tree beat one top_k when rows are long compared with k (8192 and 512
-    # points with k = 32: 1.5-2x and 1.4x faster); a top_k of the whole row otherwise.
-    use_tree = num_blocks > 1 and num_points >= 4 * k
-    # Padding points sit at +inf, so they are never among the k <= N nearest.
-    padded_n = num_blocks * _BLOCK if use_tree else num_points
+    block, width, clouds = _config(num_points)
+    groups = -(-num_points // (block * width))
+    clouds = min(clouds, batch)
+    padded_b = -(-batch // clouds) * clouds
     # Indices carry no gradient; stopping it here keeps autodiff out of the loops.
-    queries, points = lax.stop_gradient(queries), lax.stop_gradient(points)
-    coords = jnp.moveaxis(points.astype(jnp.float32), -1, 1)  # [B, 3, N]
-    coords = jnp.pad(coords, ((0, 0), (0, 0), (0, padded_n - num_points)), constant_values=jnp.inf)
-    chunk = min(_CHUNK, num_queries)
-    num_chunks = -(-num_queries // chunk)
-    padded_s = num_chunks * chunk
-    q = jnp.pad(queries.astype(jnp.float32), ((0, 0), (0, padded_s - num_queries), (0, 0)))
-    q = q.reshape(batch, num_chunks, chunk, 3)
+    q = lax.stop_gradient(queries).astype(jnp.float32)
+    p = lax.stop_gradient(points).astype(jnp.float32)
+    # Padding points sit at +inf, after every real point, so they are never among the k <= N
+    # nearest; padding clouds are dropped at the end.
+    pad_n = groups * width * block - num_points
+    q = jnp.pad(q, ((0, padded_b - batch), (0, 0), (0, 0)))
+    p = jnp.pad(p, ((0, padded_b - batch), (0, pad_n), (0, 0)), constant_values=jnp.inf)
+    leaves, upper = _block_minima(q, p, block, width)
+    blocks = jnp.swapaxes(p.reshape(padded_b, groups * width, block, 3), 2, 3)
+    if clouds == padded_b:
+        idx = _select(q, blocks, leaves, upper, k, block)
+    else:
 
-    def one_cloud(args):
-        qs, cs = args  # [num_chunks, chunk, 3], [3, padded_n]
-        if not use_tree:
-            return lax.map(lambda c: _nearest(_sq_dists(c, cs), k), qs).reshape(padded_s, k)
-        dist = lax.map(lambda c: _sq_dists(c, cs), qs)  # [num_chunks, chunk, padded_n]
-        return _min_tree_select(dist.reshape(padded_s, num_blocks, _BLOCK), k)
+        def split(x):
+            return x.reshape(padded_b // clouds, clouds, *x.shape[1:])
 
-    idx = lax.map(one_cloud, (q, coords))  # [B, padded_s, k]
-    return idx[:, :num_queries]
+        def one_batch(args):
+            return _select(*args, k, block)
+
+        idx = lax.map(one_batch, (split(q), split(blocks), split(leaves), split(upper)))
+    return idx.reshape(padded_b, num_queries, k)[:batch]
