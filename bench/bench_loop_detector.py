@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -72,9 +73,11 @@ def bench(variant: str, db_size: int, frames: int, workdir: str | None) -> dict:
     det.describe(image, scan)  # compiles the forward
     compile_s = time.perf_counter() - t0
     pre, emb, search, total = [], [], [], []
+    cpu = []  # this process's CPU time a frame (all threads): steadier on a shared machine
     import jax
 
     for _ in range(frames):
+        c0 = time.process_time()
         t0 = time.perf_counter()
         images, points = det.preprocess(image, scan)
         t1 = time.perf_counter()
@@ -82,6 +85,7 @@ def bench(variant: str, db_size: int, frames: int, workdir: str | None) -> dict:
         t2 = time.perf_counter()
         det.add_descriptor(desc)
         t3 = time.perf_counter()
+        cpu.append(time.process_time() - c0)
         pre.append(t1 - t0)
         emb.append(t2 - t1)
         search.append(t3 - t2)
@@ -97,6 +101,9 @@ def bench(variant: str, db_size: int, frames: int, workdir: str | None) -> dict:
         "embed_ms": round(ms(emb), 2),
         "search_ms": round(ms(search), 2),
         "total_ms": round(ms(total), 2),
+        "total_min_ms": round(1000 * min(total), 2),
+        "cpu_min_ms": round(1000 * min(cpu), 2),
+        "load": round(os.getloadavg()[0], 1),
         "target_ms": 100,
     }
 
@@ -112,12 +119,16 @@ def main():
 
     rows = [bench(v, args.db, args.frames, args.workdir) for v in args.variants]
     print(f"loop detector per frame, {jax.devices()[0].platform}, database {args.db} frames")
-    print("| config | D | preprocess ms | embed ms | search ms | total ms | compile s |")
-    print("|---|---:|---:|---:|---:|---:|---:|")
+    print(
+        "| config | D | preprocess ms | embed ms | search ms | total ms | min total ms "
+        "| min CPU ms | load | compile s |"
+    )
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
         print(
             f"| {r['config']} | {r['descriptor_dim']} | {r['preprocess_ms']} | {r['embed_ms']} "
-            f"| {r['search_ms']} | {r['total_ms']} | {r['compile_s']} |"
+            f"| {r['search_ms']} | {r['total_ms']} | {r['total_min_ms']} | {r['cpu_min_ms']} "
+            f"| {r['load']} | {r['compile_s']} |"
         )
     print(json.dumps({"bench": "loop_detector", "device": jax.devices()[0].platform, "rows": rows}))
 
