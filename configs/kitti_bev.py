@@ -6,7 +6,7 @@ real scans lifted into point clouds, real poses, real revisits; read its README)
   python $BEV/to_generic.py 05 data/kitti-bev && python $BEV/to_generic.py 06 data/kitti-bev
   python -m lcpr_jax.data.split_generic --root data/kitti-bev --sequence 05 --at 0.8
   python train.py --config configs/kitti_bev.py:lidar_only --workdir runs/kitti_bev
-  python evaluate.py --workdir runs/kitti_bev --checkpoint best
+  python evaluate.py --workdir runs/kitti_bev --checkpoint latest --config.eval.verify_top_k=0
 
 `split_generic` writes 05-train (the first 80 % of 05's frames) and 05-val (the rest) beside
 05, pointing at 05's scans (no copy). The sequences are LiDAR-only (no image column), so only
@@ -14,6 +14,13 @@ the variants that read no images run: lidar_only (LCPR's point branch), pointnet
 overlap_transformer (range images of the lifted points), and Scan Context, e.g.
   python train.py --config configs/kitti_bev.py:pointnetvlad --workdir runs/kitti_bev_pnv
 The untrained network and Scan Context: `evaluate.py --workdir DIR --checkpoint none`.
+500 steps, validated every 100 on 05-val. 05-val is a weak judge: 60 loop queries, and a
+third of its frames lie within 5 m of a 05-train frame, so `best` can be the worse checkpoint
+on 06 (README "Real KITTI geometry"); `verify_top_k=0` skips the "+ verification" rows
+(registration of every query's candidates took over 15 minutes on 2 busy cores).
+The sim-to-real row: `python bench/kitti_bev_checks.py point-branch --demo runs/demo
+--out runs/kb_sim2real`, then `evaluate.py --workdir runs/kb_sim2real --config
+configs/kitti_bev.py`.
 The demo size (configs/default.py's "") by default; `:paper+lidar_only` for paper sizes,
 `:tiny+lidar_only` for a smoke run.
 
@@ -44,6 +51,11 @@ def get_config(variant: str = ""):
     d.augment_color_jitter = 0.0  # no images
     # KITTI scans at 10 Hz: 10 s keeps the same pass out of the positives, as on KITTI.
     d.time_exclusion_s = 10.0
+    # Its own length: the synthetic demo's default (200 steps) is not this recipe's.
+    t = config.train
+    t.max_steps = 500
+    t.eval_every = 100
+    t.checkpoint_every = 100
     config.eval.protocol = "loop"
     config.eval.sequences = ("06",)
     config.eval.min_gap = 50  # frames, the loop protocol on KITTI (5 s at 10 Hz)

@@ -1,0 +1,173 @@
+"""Two checks of the real-geometry recipe (configs/kitti_bev.py, README "Real KITTI geometry").
+
+python bench/kitti_bev_checks.py point-branch --demo runs/demo --out runs/kb_sim2real
+    Writes a LiDAR-only run folder holding the point branch of a trained (fused) LCPR
+    checkpoint: its point_embed / point_encoder / point_vlad variables, unchanged, and
+    its config with model.branches = ("points",) and configs/kitti_bev.py's data section,
+    except the network's input keys (num_points, point_scale, ...), which stay as
+    trained. Then `evaluate.py --workdir OUT --config configs/kitti_bev.py` scores the
+    sim-to-real row on 06 (the point branch of a fused model is exactly this
+    descriptor: NeXtVLAD of the point tokens, L2-normalised). The demo folder is only read.
+
+python bench/kitti_bev_checks.py bn --workdir runs/kb_lcpr500 --sequences 05 06
+    For the trained checkpoint (best) and the untrained network of a LiDAR-only run:
+    loop-protocol max F1, R@100%P and R@1 on each sequence with the descriptors computed
+    (a) in eval mode (BatchNorm's running statistics, as evaluate.py) and (b) in train
+    mode (BatchNorm on the statistics of each batch of `--batch` frames drawn in a fixed
+    random order, as in a training step; the updated statistics are thrown away).
+    Trained >> untrained in eval mode on the training sequence but not on the held-out
+    one says overfitting; train mode >> eval mode says a train/eval statistics gap.
+    Writes OUT/bn_check.json (default WORKDIR/bn_check.json).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+POINT_MODULES = ("point_embed", "point_encoder", "point_vlad")
+
+
+def point_branch(args) -> None:
+    import ml_collections
+
+    from configs import kitti_bev
+    from lcpr_jax.evaluation.plan import TRAINED_INPUT_KEYS
+    from lcpr_jax.runs.checkpoints import Checkpoints, load_variables
+    from lcpr_jax.runs.config_store import write_config
+
+    config, variables = load_variables(args.demo, args.checkpoint)
+    if "points" not in tuple(config.model.branches):
+        sys.exit(f"{args.demo}: model.branches {tuple(config.model.branches)} has no point branch")
+    pruned = {k: {m: v[m] for m in POINT_MODULES if m in v} for k, v in variables.items() if v}
+    out = ml_collections.ConfigDict(config.to_dict())
+    out.model.branches = ("points",)
+    data = kitti_bev.get_config("lidar_only").data.to_dict()
+    for key in TRAINED_INPUT_KEYS:
+        data[key] = config.data[key]
+    out.data = ml_collections.ConfigDict(data)
+    out.eval = kitti_bev.get_config("lidar_only").eval
+    out.variant = "point branch of " + str(Path(args.demo))
+    Path(args.out).mkdir(parents=True, exist_ok=True)
+    write_config(args.out, out)
+    state = argparse.Namespace(
+        params=pruned["params"], batch_stats=pruned.get("batch_stats", {}), step=0, opt_state={}
+    )
+    ckpts = Checkpoints(args.out, out)
+    meta = json.loads((Path(args.demo) / "config.json").read_text()).get("variant", "")
+    ckpts.save(
+        0, state, {"source": str(args.demo), "source_variant": meta}, latest=False, best=True
+    )
+    ckpts.close()
+    kept = {k: sorted(v) for k, v in pruned.items()}
+    print(
+        f"wrote {args.out}: {kept}; data {', '.join(f'{k}={data[k]}' for k in TRAINED_INPUT_KEYS)}"
+    )
+
+
+def _descriptors(model, variables, cache, data_config, train: bool, batch: int, seed: int):
+    import jax
+    import jax.numpy as jnp
+
+    from lcpr_jax.data.preprocess import model_inputs
+
+    n = len(cache)
+    order = np.random.default_rng(seed).permutation(n) if train else np.arange(n)
+    pad = (-n) % batch
+    order_p = np.concatenate([order, order[:pad]])
+
+    @jax.jit
+    def fwd(v, pts):
+        if train:
+            out, _ = model.apply(
+                v,
+                None,
+                pts,
+                train=True,
+                mutable=["batch_stats"],
+                rngs={"dropout": jax.random.key(0)},
+            )
+            return out
+        return model.apply(v, None, pts, train=False)
+
+    chunks = []
+    for i in range(0, len(order_p), batch):
+        idx = np.sort(order_p[i : i + batch]) if not train else order_p[i : i + batch]
+        _, pts = model_inputs(None, np.asarray(cache.points[idx]), data_config.point_scale)
+        chunks.append(np.asarray(fwd(variables, jnp.asarray(pts))))
+    d = np.concatenate(chunks)[:n]
+    out = np.zeros_like(d)
+    out[order] = d
+    return out
+
+
+def bn(args) -> None:
+    from lcpr_jax.data.pipeline import ensure_caches
+    from lcpr_jax.evaluation.run import random_variables
+    from lcpr_jax.models import build_model
+    from lcpr_jax.retrieval import metrics
+    from lcpr_jax.runs.checkpoints import load_variables
+    from lcpr_jax.runs.config_store import read_config
+
+    loaded = [(c, load_variables(args.workdir, c)) for c in args.checkpoint]
+    config = read_config(args.workdir)
+    model = build_model(config.model)
+    untrained = random_variables(model, config.data, int(config.seed))
+    caches = dict(zip(args.sequences, ensure_caches(config.data, args.sequences), strict=True))
+    e = config.eval
+    rows = {}
+    nets = [(f"trained {c}", v) for c, (_, v) in loaded] + [("untrained", untrained)]
+    for name, variables in nets:
+        for mode in args.modes:
+            for seq, cache in caches.items():
+                t0 = time.time()
+                d = _descriptors(
+                    model, variables, cache, config.data, mode == "train", args.batch, args.seed
+                )
+                r = metrics.loop_closure_pr(
+                    d, np.asarray(cache.positions), float(e.d_pos), int(e.min_gap)
+                )
+                row = {
+                    "max_f1": round(float(r.max_f1), 3),
+                    "r_at_100p": round(float(r.recall_at_100_precision), 3),
+                    "r_at_1": round(float(r.recall_at["1"]), 3),
+                    "revisits": int(r.num_revisits),
+                    "seconds": round(time.time() - t0, 1),
+                }
+                rows[f"{name} {mode}-mode {seq}"] = row
+                print(f"{name:14s} {mode:5s}-mode {seq}: {row}", flush=True)
+    out = Path(args.out or Path(args.workdir) / "bn_check.json")
+    out.write_text(
+        json.dumps({"checkpoint": args.checkpoint, "batch": args.batch, "rows": rows}, indent=1)
+    )
+    print(f"wrote {out}")
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="command", required=True)
+    a = sub.add_parser("point-branch")
+    a.add_argument("--demo", required=True)
+    a.add_argument("--out", required=True)
+    a.add_argument("--checkpoint", default="best")
+    b = sub.add_parser("bn")
+    b.add_argument("--workdir", required=True)
+    b.add_argument("--sequences", nargs="+", default=["05", "06"])
+    b.add_argument(
+        "--checkpoint", nargs="*", default=["best"], help="best, latest, step folders (or none)"
+    )
+    b.add_argument("--modes", nargs="+", default=["eval", "train"], choices=["eval", "train"])
+    b.add_argument("--batch", type=int, default=32, help="frames a train-mode batch (8 x 4)")
+    b.add_argument("--seed", type=int, default=0)
+    b.add_argument("--out", default="")
+    args = p.parse_args(argv)
+    point_branch(args) if args.command == "point-branch" else bn(args)
+
+
+if __name__ == "__main__":
+    main()
