@@ -26,9 +26,9 @@ The demo size (configs/default.py's "") by default; `:paper+lidar_only` for pape
 
 Target run (issue 17): about 60 CPU-minutes of training, e.g. on this 2-core machine
   python train.py --config configs/kitti_bev.py:lidar_only --workdir runs/kitti_bev \
-      --config.train.max_steps=2500
-(about 1.5 CPU-s a step on 2 busy cores, validations included; README "Real KITTI geometry"
-has the first, shorter run and its figures).
+      --config.train.max_steps=3000
+(1.0-1.5 CPU-s a step on 2 busy cores, validations included, in two 500-step runs; README
+"Real KITTI geometry" has the shorter runs and their figures).
 """
 
 from configs import default
