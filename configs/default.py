@@ -337,6 +337,9 @@ def _data_config(size: str) -> ml_collections.ConfigDict:
         d.image_size = (64, 192)
         d.num_points = 2048
         d.augment = True
+        # Hard negatives refreshed every 50 steps (train.mining_every): fused max F1 on towns
+        # 02/08/09 0.721 mean over two seeds, against 0.672 with random ones (README, Train).
+        d.mining = "hard"
     return d
 
 
@@ -378,6 +381,7 @@ def _train_config(size: str) -> ml_collections.ConfigDict:
         t.max_steps = 200
         t.eval_every = 50
         t.checkpoint_every = 50
+        t.mining_every = 50
     return t
 
 
