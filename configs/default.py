@@ -381,6 +381,12 @@ def _eval_config() -> ml_collections.ConfigDict:
     e.verify_top_k = 3
     e.verify_fitness = 0.3
     e.verify_voxel = 0.6  # metres, the grid of the downsampled scans verification reads
+    # Candidates are registered in the descriptor's order until one reaches
+    # verify_stop_fitness (0: register all top k and keep the best); wrong places measured
+    # <= 0.34. verify_max_sc_distance > 0 rejects a pair whose Scan Context distance is
+    # above it before any ICP (0: off).
+    e.verify_stop_fitness = 0.5
+    e.verify_max_sc_distance = 0.0
     e.sequence_length = 0
     return e
 

@@ -11,6 +11,7 @@ import numpy as np
 from lcpr_jax.data.preprocess import RESAMPLE_SEED, model_inputs, resample_points, resize_image
 from lcpr_jax.data.range_cache import range_image_params, supplied_extras
 from lcpr_jax.errors import DataError
+from lcpr_jax.evaluation import verify
 from lcpr_jax.evaluation.pose_graph import Loop
 from lcpr_jax.models.inputs import (
     RANGE_IMAGES,
@@ -44,6 +45,9 @@ class LoopDetector:
     verify_top_k > 0: the best verify_top_k candidates are registered to the frame's scan
     (evaluation/verify.py) and the one of highest fitness at least `min_fitness` is returned
     with `T_match_query`; the descriptor threshold is then not used (the fitness decides).
+    Candidates are registered in distance order and the first reaching `stop_fitness`
+    (default verify.DEFAULT_STOP_FITNESS; None: none) ends the search; `max_sc_distance`
+    rejects a candidate whose Scan Context distance is above it before any ICP.
     sequence_length L > 1: distances are means over L-frame diagonals (evaluation/sequence.py),
     so `add` answers for frame len(self) - L, L - 1 frames late.
     """
@@ -59,13 +63,17 @@ class LoopDetector:
         min_fitness: float | None = None,
         sequence_length: int = 0,
         voxel: float | None = None,
+        stop_fitness: float | None = verify.DEFAULT_STOP_FITNESS,
+        max_sc_distance: float | None = None,
     ):
         from lcpr_jax.embed import make_forward
-        from lcpr_jax.evaluation import verify
 
         self.verify_top_k = int(verify_top_k)
         self.min_fitness = verify.DEFAULT_FITNESS if min_fitness is None else float(min_fitness)
         self.voxel = verify.DEFAULT_VOXEL if voxel is None else float(voxel)
+        self.stop_fitness = float(stop_fitness) if stop_fitness else None  # None, 0: all
+        self.max_sc_distance = float(max_sc_distance) if max_sc_distance else None
+        self._prepared = None  # PreparedFrames over _scans (evaluation/online_loops.py)
         self.sequence_length = max(int(sequence_length), 1)
         self._scans = []  # downsampled scans with normals, when verifying
         self.data_config = data_config
@@ -86,7 +94,8 @@ class LoopDetector:
     @classmethod
     def from_variables(cls, config, variables, threshold=None, min_gap: int = 50, **options):
         """A detector for `config` (model + data sections) and already loaded variables;
-        `options`: verify_top_k, min_fitness, sequence_length, voxel (see the class)."""
+        `options`: verify_top_k, min_fitness, sequence_length, voxel, stop_fitness,
+        max_sc_distance (see the class)."""
         from lcpr_jax.models import build_model
 
         model = build_model(config.model)

@@ -7,7 +7,7 @@ import sys
 
 import numpy as np
 
-from lcpr_jax.evaluation import sequence
+from lcpr_jax.evaluation import sequence, verify
 from lcpr_jax.evaluation.verified_search import (
     ScanIndex,
     VerifiedResult,
@@ -57,7 +57,8 @@ def _score(neighbours: Neighbours, caches, s, protocol: str, e):
 def _verified(neighbours: Neighbours, caches, scans: dict, s, protocol: str, e) -> VerifiedResult:
     db_names = s.queries if protocol == "loop" else s.database
     queries = ScanIndex([scans[n] for n in s.queries])
-    database = ScanIndex([scans[n] for n in db_names])
+    # The loop protocol: one index, so each frame is prepared once (as query and candidate).
+    database = queries if protocol == "loop" else ScanIndex([scans[n] for n in db_names])
     out = verify_neighbours(
         neighbours,
         queries,
@@ -65,6 +66,7 @@ def _verified(neighbours: Neighbours, caches, scans: dict, s, protocol: str, e) 
         int(e.verify_top_k),
         float(e.verify_fitness),
         float(e.verify_voxel),
+        **verify_options(e),
     )
     q_pos, db_pos = _positions(caches, s.queries), _positions(caches, db_names)
     top1 = np.where(out.neighbours.indices[:, 0] >= 0, out.neighbours.indices[:, 0], 0)
@@ -75,6 +77,14 @@ def _verified(neighbours: Neighbours, caches, scans: dict, s, protocol: str, e) 
     return VerifiedResult.extend(
         _score(out.neighbours, caches, s, protocol, e), errors, out.verify_ms
     )
+
+
+def verify_options(e) -> dict:
+    """stop_fitness and max_sc_distance of verify_neighbours from an eval section: a missing
+    key (a run saved before they existed) takes verify.py's default, 0 turns it off."""
+    stop = float(e.get("verify_stop_fitness", verify.DEFAULT_STOP_FITNESS) or 0.0)
+    max_sc = float(e.get("verify_max_sc_distance", verify.DEFAULT_MAX_SC_DISTANCE or 0.0) or 0.0)
+    return {"stop_fitness": stop if stop > 0 else None, "max_sc_distance": max_sc or None}
 
 
 def _sequence(matrix_of, caches, s, protocol: str, e):

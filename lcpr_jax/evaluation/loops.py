@@ -18,6 +18,7 @@ import numpy as np
 
 from lcpr_jax.errors import LcprError
 from lcpr_jax.evaluation import pose_graph, sequence, verify
+from lcpr_jax.evaluation.loop_rows import verify_options
 from lcpr_jax.evaluation.pose_graph import Loop
 from lcpr_jax.evaluation.verified_search import ScanIndex, verify_neighbours
 from lcpr_jax.retrieval.search import loop_top_k
@@ -34,6 +35,7 @@ def settings(eval_config) -> dict:
         "voxel": float(e.get("verify_voxel", verify.DEFAULT_VOXEL)),
         "sequence_length": int(e.get("sequence_length", 0)),
         "min_gap": int(e.get("min_gap", 50)),
+        **verify_options(e),
     }
 
 
@@ -56,7 +58,14 @@ def loops_from_descriptors(descriptors, scans, options: dict) -> list[Loop]:
         nb = loop_top_k(descs, k, options["min_gap"])
     index = ScanIndex([scans])
     out = verify_neighbours(
-        nb, index, index, options["top_k"], options["min_fitness"], options["voxel"]
+        nb,
+        index,
+        index,
+        options["top_k"],
+        options["min_fitness"],
+        options["voxel"],
+        options["stop_fitness"],
+        options["max_sc_distance"],
     )
     loops = []
     for q in np.flatnonzero(np.isfinite(out.neighbours.distances[:, 0])):

@@ -1,6 +1,7 @@
 """The loop detector's answer for its newest frames: the best earlier candidate by descriptor
 distance (the sequence mean when sequence_length > 1), then, when verifying, the registered
-candidate of highest fitness."""
+candidate of highest fitness (candidates registered in the descriptor's order until one
+reaches the detector's stop_fitness)."""
 
 from __future__ import annotations
 
@@ -26,7 +27,7 @@ def candidate_distances(detector, query: int) -> np.ndarray:
 def closure(detector) -> Loop | None:
     """The loop of frame len(detector) - sequence_length, or None (too early, above the
     threshold, or no candidate passing verification)."""
-    query = len(detector) - detector.sequence_length
+    query = query_index = len(detector) - detector.sequence_length
     if query - detector.min_gap < 0:
         return None
     scores = candidate_distances(detector, query)
@@ -36,27 +37,48 @@ def closure(detector) -> Loop | None:
             return None
         return Loop(query, best, float(scores[best]))
     from lcpr_jax.evaluation import verify
+    from lcpr_jax.evaluation.verified_search import PreparedFrames, register_candidates
 
+    if detector._prepared is None:
+        # Each frame prepared once (verify.prepare) while it stays among the last 64 used.
+        detector._prepared = PreparedFrames(_ScanList(detector._scans), detector.voxel, 64)
+    frames = detector._prepared
+    cands = [int(c) for c in np.argsort(scores, kind="stable")[: detector.verify_top_k]]
+    query = frames[query]
+    results = register_candidates(
+        query,
+        [frames[c] for c in cands],
+        detector.min_fitness,
+        detector.stop_fitness,
+        detector.max_sc_distance,
+    )
     best = None
-    for cand in np.argsort(scores, kind="stable")[: detector.verify_top_k]:
-        result = verify.register(
-            detector._scans[query],
-            detector._scans[int(cand)],
-            voxel=detector.voxel,
-            min_fitness=detector.min_fitness,
-        )
-        if result.fitness >= detector.min_fitness and (
-            best is None or result.fitness > best[1].fitness
+    for cand, result in zip(cands, results, strict=True):
+        if (
+            result is not None
+            and result.fitness >= detector.min_fitness
+            and (best is None or result.fitness > best[1].fitness)
         ):
-            best = (int(cand), result)
+            best = (cand, result)
     if best is None:
         return None
     match, result = best
+    info = verify.information_matrix(query, frames[match], result.T_candidate_query)
     return Loop(
-        query,
+        query_index,
         match,
         float(scores[match]),
         result.fitness,
         result.T_candidate_query,
-        result.information,
+        info,
     )
+
+
+class _ScanList:
+    """The detector's downsampled scans as PreparedFrames' index (rows: frames)."""
+
+    def __init__(self, scans: list):
+        self.scans = scans
+
+    def scan(self, row: int) -> np.ndarray:
+        return self.scans[row]

@@ -69,16 +69,18 @@ def _pose_error_lines(methods: dict, columns: list[str]) -> list[str]:
             if "verify_ms" not in r:
                 continue
             err, ms = r.get("pose_error") or {}, r["verify_ms"]
+            prep = ms.get("preparing", 0.0)  # results written before frames were prepared
             rows.append(
                 f"| {name} | {c} | {err.get('num_loops', '-')} | {_stat(err, 'translation_m')} m "
-                f"| {_stat(err, 'yaw_deg')} deg | {ms['registration']:.0f} + {ms['reading']:.1f} |"
+                f"| {_stat(err, 'yaw_deg')} deg | {ms['registration']:.0f} + {ms['reading']:.1f}"
+                f" + {prep:.0f} |"
             )
     if not rows:
         return []
     return [
         "",
         "**Accepted true loops: relative pose error (median / 95th percentile) and "
-        "verification ms a query (registration + reading)**",
+        "verification ms a query (registration + reading + preparing frames)**",
         "",
         "| Method | Sequence | Loops | Translation | Yaw | ms |",
         "|:---|:---|---:|---:|---:|---:|",

@@ -24,7 +24,8 @@ class VerifiedResult(PRResult):
 
     pose_error: {"num_loops", "translation_m": {"median", "p95"}, "yaw_deg": {...}}, empty
       when the data has no ground-truth poses.
-    verify_ms: mean milliseconds a query: {"registration", "reading"}.
+    verify_ms: mean milliseconds a query: {"registration", "reading", "preparing"} (reading
+      the cached scans; preparing: clouds and Scan Context, once per frame, verify.prepare).
     """
 
     pose_error: dict = field(default_factory=dict)
@@ -81,6 +82,61 @@ class Verified:
     verify_ms: dict
 
 
+class PreparedFrames:
+    """PreparedScans (verify.prepare) of a ScanIndex's rows, made on first use and kept for
+    the last `size` rows used (about 1 MB a frame at the 0.6 m voxel), so each frame is read
+    and prepared once however many pairs it is in. `reading_s` / `prepare_s` add up the time
+    spent reading scans and preparing them."""
+
+    def __init__(self, index, voxel: float, size: int = 256):
+        from collections import OrderedDict
+
+        self.index, self.voxel, self.size = index, float(voxel), int(size)
+        self._kept = OrderedDict()
+        self.reading_s = self.prepare_s = 0.0
+
+    def __getitem__(self, row: int) -> verify.PreparedScan:
+        row = int(row)
+        if row in self._kept:
+            self._kept.move_to_end(row)
+            return self._kept[row]
+        t0 = time.perf_counter()
+        points = self.index.scan(row)
+        t1 = time.perf_counter()
+        prepared = verify.prepare(points, self.voxel)
+        self.prepare_s += time.perf_counter() - t1
+        self.reading_s += t1 - t0
+        self._kept[row] = prepared
+        if len(self._kept) > self.size:
+            self._kept.popitem(last=False)
+        return prepared
+
+
+def register_candidates(
+    query: verify.PreparedScan,
+    candidates: list,
+    min_fitness: float,
+    stop_fitness: float | None = verify.DEFAULT_STOP_FITNESS,
+    max_sc_distance: float | None = None,
+) -> list:
+    """Registrations of `query` to each PreparedScan of `candidates` in order (information
+    matrices left NaN), stopping after the first whose fitness reaches `stop_fitness` (None:
+    register all): the ones after it are None."""
+    results = [None] * len(candidates)
+    for i, cand in enumerate(candidates):
+        results[i] = verify.register(
+            query,
+            cand,
+            voxel=query.voxel,
+            min_fitness=min_fitness,
+            max_sc_distance=max_sc_distance,
+            information=False,
+        )
+        if stop_fitness is not None and results[i].fitness >= stop_fitness:
+            break
+    return results
+
+
 def verify_neighbours(
     neighbours: Neighbours,
     queries: ScanIndex,
@@ -88,8 +144,11 @@ def verify_neighbours(
     top_k: int,
     min_fitness: float,
     voxel: float = verify.DEFAULT_VOXEL,
+    stop_fitness: float | None = verify.DEFAULT_STOP_FITNESS,
+    max_sc_distance: float | None = None,
 ) -> Verified:
-    """Registers each query to its first `top_k` candidates (see module docstring)."""
+    """Registers each query to its first `top_k` candidates (see module docstring), in the
+    descriptor's order until one reaches `stop_fitness` (register_candidates)."""
     q_num, k_all = neighbours.indices.shape
     idx = neighbours.indices.copy()
     dist = np.full(idx.shape, np.inf)
@@ -97,20 +156,21 @@ def verify_neighbours(
     fitness = np.full(q_num, np.nan)
     rmse = np.full(q_num, np.nan)
     info = np.full((q_num, 6, 6), np.nan)
-    read_s = reg_s = 0.0
+    reg_s = 0.0
+    q_frames = PreparedFrames(queries, voxel)
+    # One sequence against itself (the loop protocol): one store, a query is a later candidate.
+    db_frames = q_frames if database is queries else PreparedFrames(database, voxel)
     for q in range(q_num):
         cands = [int(c) for c in neighbours.indices[q, :top_k] if c >= 0]
         if not cands or neighbours.db_sizes[q] == 0:
             continue
-        t0 = time.perf_counter()
-        query = queries.scan(q)
-        scans = [database.scan(c) for c in cands]
+        query = q_frames[q]
+        scans = [db_frames[c] for c in cands]
         t1 = time.perf_counter()
-        results = [verify.register(query, s, voxel=voxel, min_fitness=min_fitness) for s in scans]
-        reg_s += time.perf_counter() - t1
-        read_s += t1 - t0
+        results = register_candidates(query, scans, min_fitness, stop_fitness, max_sc_distance)
+        done = [i for i in range(len(cands)) if results[i] is not None]
         # Stable: equal fitness keeps the descriptor's order.
-        order = sorted(range(len(cands)), key=lambda i: -results[i].fitness)
+        order = sorted(done, key=lambda i: -results[i].fitness)
         accepted = [i for i in order if results[i].fitness >= min_fitness]
         rest = [i for i in range(len(cands)) if i not in accepted]
         new = [cands[i] for i in accepted + rest]
@@ -118,11 +178,18 @@ def verify_neighbours(
         dist[q, : len(accepted)] = [1.0 - results[i].fitness for i in accepted]
         best = results[(accepted + rest)[0]]
         fitness[q], rmse[q] = best.fitness, best.inlier_rmse
-        info[q] = best.information
         if accepted:
             transforms[q] = best.T_candidate_query
+            info[q] = verify.information_matrix(query, scans[accepted[0]], best.T_candidate_query)
+        reg_s += time.perf_counter() - t1
     done = max(int(np.sum(np.isfinite(fitness))), 1)
-    timing = {"registration": 1e3 * reg_s / done, "reading": 1e3 * read_s / done}
+    read_s = q_frames.reading_s + (0.0 if db_frames is q_frames else db_frames.reading_s)
+    prep_s = q_frames.prepare_s + (0.0 if db_frames is q_frames else db_frames.prepare_s)
+    timing = {
+        "registration": 1e3 * reg_s / done,
+        "reading": 1e3 * read_s / done,
+        "preparing": 1e3 * prep_s / done,
+    }
     return Verified(
         Neighbours(idx, dist, neighbours.db_sizes), transforms, fitness, rmse, info, timing
     )

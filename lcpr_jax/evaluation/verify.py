@@ -25,11 +25,20 @@ from lcpr_jax.open3d_import import import_open3d
 # under a metre apart 0.64-0.78 (KITTI 00) and ~0.7 (synthetic town), 4-5 m apart down to
 # 0.31; places > 20 m apart mostly 0.02-0.2 (one look-alike of the demo town at 0.34).
 DEFAULT_FITNESS = 0.3
+# Register a query's candidates in the descriptor's order and stop at the first whose fitness
+# reaches this: far above any wrong place measured (<= 0.34), so the ones after it could only
+# replace one true loop with another (true pairs: 0.42-0.78).
+DEFAULT_STOP_FITNESS = 0.5
+# Reject a pair before any ICP when its Scan Context distance is above this (None: never).
+DEFAULT_MAX_SC_DISTANCE = None
 DEFAULT_VOXEL = 0.6  # metres, the verification cache's grid
 FITNESS_DISTANCE = 0.3  # metres
 COARSE_DISTANCE = 2.0  # metres: first ICP round (lane offsets, the 6-degree yaw steps)
 FINE_DISTANCE = 0.6  # metres: second round
-ICP_ITERATIONS = 10
+ICP_ITERATIONS = 10  # the coarse round's most
+FINE_ITERATIONS = 5  # the fine round starts from the coarse one's pose: a few suffice
+CONVERGED = 1e-4  # relative change of fitness and RMSE that ends an ICP round
+GROUND_STRIDE = 4  # the fine round's source: all structure points, every 4th other one
 HORIZONTAL_NORMAL_Z = 0.8  # |normal z| above this: ground or roof, left out of the fitness
 
 
@@ -80,14 +89,74 @@ def _cloud(points, with_normals: bool, voxel: float):
     return cloud
 
 
-def _structure(cloud):
-    """The points of `cloud` (with normals) that are not horizontal: what the fitness counts."""
+def _structure_index(cloud) -> np.ndarray | None:
+    """Indices of the non-horizontal points of `cloud` (what the fitness counts); None when
+    it has no normals or no such point (then every point counts)."""
     normals = np.asarray(cloud.normals)
     if not len(normals):
-        return cloud
+        return None
     length = np.maximum(np.linalg.norm(normals, axis=1), 1e-12)  # averaged by voxel grids
     keep = np.flatnonzero(np.abs(normals[:, 2]) <= HORIZONTAL_NORMAL_Z * length)
-    return cloud.select_by_index(keep) if len(keep) else cloud
+    return keep if len(keep) else None
+
+
+def _structure(cloud):
+    """The points of `cloud` (with normals) that are not horizontal: what the fitness counts."""
+    keep = _structure_index(cloud)
+    return cloud if keep is None else cloud.select_by_index(keep)
+
+
+@dataclass(frozen=True)
+class PreparedScan:
+    """What registering a scan needs, made once per frame (prepare) and reused for every pair
+    it takes part in: its Scan Context (the initial yaw, the early rejection), Open3D clouds
+    on the voxel grid and on the coarse grid, their structure points (the fitness) and the
+    fine round's source points (all structure points, every GROUND_STRIDE-th other one).
+    """
+
+    scan_context: np.ndarray  # float32 [rings, sectors]
+    cloud: object  # open3d PointCloud with normals, the cached voxel grid
+    coarse: object  # the same on a grid twice as coarse
+    structure: object
+    coarse_structure: object
+    source: object
+    voxel: float
+
+    def __len__(self) -> int:
+        return len(self.cloud.points)
+
+
+def prepare(points, voxel: float = DEFAULT_VOXEL) -> PreparedScan:
+    """A PreparedScan of `[n, 6]` (points and normals, as data/verify_cache.py stores them)
+    or `[n, 3]` points (normals estimated here) already on the `voxel` grid."""
+    points = np.asarray(points)
+    cloud = _cloud(points, True, voxel)
+    coarse = cloud.voxel_down_sample(2 * voxel)
+    keep = _structure_index(cloud)
+    if keep is None:
+        structure = source = cloud
+    else:
+        ground = np.setdiff1d(np.arange(len(cloud.points)), keep)
+        structure = cloud.select_by_index(keep)
+        source = cloud.select_by_index(np.sort(np.r_[keep, ground[::GROUND_STRIDE]]))
+    return PreparedScan(
+        scan_context=sc.describe(points[:, :3]),
+        cloud=cloud,
+        coarse=coarse,
+        structure=structure,
+        coarse_structure=_structure(coarse),
+        source=source,
+        voxel=float(voxel),
+    )
+
+
+def _prepared(scan, voxel: float) -> PreparedScan:
+    return scan if isinstance(scan, PreparedScan) else prepare(scan, voxel)
+
+
+def scan_context_distance(query: PreparedScan, candidate: PreparedScan) -> float:
+    """Scan Context distance in [0, 1] of two prepared scans (min over yaw shifts)."""
+    return sc.distance(query.scan_context, candidate.scan_context)
 
 
 def register(
@@ -98,50 +167,76 @@ def register(
     fitness_distance: float = FITNESS_DISTANCE,
     iterations: int = ICP_ITERATIONS,
     min_fitness: float | None = None,
+    max_sc_distance: float | None = None,
+    information: bool = True,
 ) -> Registration:
     """Registers `query` to `candidate`.
 
     Args:
-      query, candidate: `[n, 3]` x, y, z or `[n, 6]` with normals (data/verify_cache.py
-        stores them so), metres, sensor frame, already voxel-downsampled at `voxel`.
+      query, candidate: PreparedScan (prepare) or `[n, 3]` x, y, z or `[n, 6]` with normals
+        (data/verify_cache.py stores them so), metres, sensor frame, already
+        voxel-downsampled at `voxel`; arrays are prepared here, so a caller registering a
+        frame more than once prepares it once itself.
       init: `[4, 4]` initial T_candidate_query; default the Scan Context yaw.
+      iterations: the coarse round's most ICP iterations (the fine round: FINE_ITERATIONS).
       min_fitness: when set, a candidate whose structure fitness after the coarse round
         (within one coarse voxel, looser than the final test: true pairs score 0.77-0.88
-        there, wrong ones 0.03-0.20 in the synthetic town) is already below it is returned
+        there, wrong ones 0.03-0.30 in the synthetic towns) is already below it is returned
         without the fine round, with that fitness; and the information matrix (NaN) is
         computed only for accepted candidates. Most candidates are wrong, so this is what
         keeps verification fast.
+      max_sc_distance: when set, a pair whose Scan Context distance is above it is rejected
+        before any ICP (fitness 0, NaN information).
+      information: False leaves the information matrix NaN (see information_matrix).
     """
     o3d = import_open3d("geometric verification (registration of scans)")
 
     reg = o3d.pipelines.registration
-    query = np.asarray(query)
-    if init is None:
-        init = yaw_matrix(initial_yaw(query[:, :3], np.asarray(candidate)[:, :3]))
-    src = _cloud(query, query.shape[1] >= 6, voxel)
-    tgt = _cloud(candidate, True, voxel)
-    plane = reg.TransformationEstimationPointToPlane()
-    stop = reg.ICPConvergenceCriteria(max_iteration=int(iterations))
-    # The coarse round on a grid twice as coarse: a quarter of the points, same basin.
-    coarse_src, coarse_tgt = src.voxel_down_sample(2 * voxel), tgt.voxel_down_sample(2 * voxel)
-    T = np.asarray(init, np.float64)
-    T = reg.registration_icp(coarse_src, coarse_tgt, COARSE_DISTANCE, T, plane, stop).transformation
+    src, tgt = _prepared(query, voxel), _prepared(candidate, voxel)
     no_info = np.full((6, 6), np.nan)
+    if init is None:
+        shift = sc.yaw_shift(src.scan_context, tgt.scan_context)
+        init = yaw_matrix(shift * 2.0 * np.pi / sc.NUM_SECTORS)
+    T = np.asarray(init, np.float64)
+    if max_sc_distance is not None and scan_context_distance(src, tgt) > max_sc_distance:
+        return Registration(np.array(T), 0.0, float("nan"), no_info)
+    plane = reg.TransformationEstimationPointToPlane()
+    # Both rounds stop once the fitness and RMSE change by under CONVERGED (relative).
+    coarse_stop = reg.ICPConvergenceCriteria(CONVERGED, CONVERGED, int(iterations))
+    fine_stop = reg.ICPConvergenceCriteria(CONVERGED, CONVERGED, FINE_ITERATIONS)
+    # The coarse round on a grid twice as coarse: a third of the points, same basin.
+    T = reg.registration_icp(src.coarse, tgt.coarse, COARSE_DISTANCE, T, plane, coarse_stop)
+    T = T.transformation
     if min_fitness is not None:
-        coarse = reg.evaluate_registration(_structure(coarse_src), coarse_tgt, 2 * voxel, T)
+        coarse = reg.evaluate_registration(src.coarse_structure, tgt.coarse, 2 * voxel, T)
         if coarse.fitness < min_fitness:
             return Registration(np.array(T), float(coarse.fitness), float("nan"), no_info)
-    T = reg.registration_icp(src, tgt, FINE_DISTANCE, T, plane, stop).transformation
-    result = reg.evaluate_registration(_structure(src), tgt, fitness_distance, T)
-    if min_fitness is None or result.fitness >= min_fitness:
-        info = np.array(reg.get_information_matrix_from_point_clouds(src, tgt, fitness_distance, T))
-    else:
-        info = no_info
+    T = reg.registration_icp(src.source, tgt.cloud, FINE_DISTANCE, T, plane, fine_stop)
+    T = T.transformation
+    result = reg.evaluate_registration(src.structure, tgt.cloud, fitness_distance, T)
+    accepted = min_fitness is None or result.fitness >= min_fitness
+    info = no_info
+    if information and accepted:
+        info = information_matrix(src, tgt, T, fitness_distance)
     return Registration(
         T_candidate_query=np.array(T, np.float64),
         fitness=float(result.fitness),
         inlier_rmse=float(result.inlier_rmse),
         information=info,
+    )
+
+
+def information_matrix(query, candidate, T, fitness_distance: float = FITNESS_DISTANCE):
+    """float64 `[6, 6]` (Open3D order) of the correspondences within `fitness_distance` of
+    PreparedScans `query` and `candidate` under T_candidate_query `T`."""
+    o3d = import_open3d("geometric verification (registration of scans)")
+
+    reg = o3d.pipelines.registration
+    T = np.asarray(T, np.float64)
+    return np.array(
+        reg.get_information_matrix_from_point_clouds(
+            query.cloud, candidate.cloud, fitness_distance, T
+        )
     )
 
 

@@ -5,7 +5,13 @@ import numpy as np
 
 from lcpr_jax.data.verify_cache import VerifyScans, downsample_with_normals
 from lcpr_jax.evaluation import verify
-from lcpr_jax.evaluation.verified_search import ScanIndex, pose_errors, verify_neighbours
+from lcpr_jax.evaluation.verified_search import (
+    PreparedFrames,
+    ScanIndex,
+    pose_errors,
+    register_candidates,
+    verify_neighbours,
+)
 from lcpr_jax.retrieval import metrics
 from lcpr_jax.retrieval.search import Neighbours
 from tests.evaluation.scenes import seen_from, street_scene
@@ -45,7 +51,8 @@ def test_verify_neighbours_reranks_rejects_and_measures_pose_error():
     assert np.isinf(out.neighbours.distances[1]).all()  # nothing accepted
     assert list(out.neighbours.indices[1]) == [0, 1, 2]  # order kept
     assert np.isnan(out.transforms[1]).all()
-    assert set(out.verify_ms) == {"registration", "reading"}
+    assert set(out.verify_ms) == {"registration", "reading", "preparing"}
+    assert np.isfinite(out.information[0]).all() and np.isnan(out.information[1]).all()
 
     errors = pose_errors(out, ScanIndex([queries]), ScanIndex([database]), np.array([True, False]))
     assert errors["num_loops"] == 1
@@ -65,3 +72,37 @@ def test_infinite_distance_is_a_loop_at_no_threshold():
     assert list(t) == [0.2, 0.5]
     assert list(tp) == [1, 2] and list(fp) == [0, 0]
     np.testing.assert_allclose(r, [1 / 3, 2 / 3])
+
+
+def test_candidates_after_a_confident_one_are_not_registered():
+    T_query = verify.yaw_matrix(np.radians(-20.0))
+    T_query[:2, 3] = 1.0, 0.5
+    eye = np.eye(4)
+    db = _scans([seen_from(street_scene(i), eye, 30 + i) for i in (4, 0, 0)], [eye] * 3)
+    query = verify.prepare(
+        downsample_with_normals(seen_from(street_scene(0), T_query, 40), verify.DEFAULT_VOXEL)
+    )
+    frames = PreparedFrames(ScanIndex([db]), verify.DEFAULT_VOXEL)
+    cands = [frames[i] for i in range(3)]
+    stopped = register_candidates(query, cands, verify.DEFAULT_FITNESS, 0.5)
+    assert stopped[0].fitness < verify.DEFAULT_FITNESS  # the wrong street, rejected
+    assert stopped[1].fitness >= 0.5 and stopped[2] is None
+    every = register_candidates(query, cands, verify.DEFAULT_FITNESS, None)
+    assert all(r is not None for r in every) and every[2].fitness >= 0.5
+    # Frames are read and prepared once: a second look is the same object.
+    assert frames[1] is cands[1] and frames.prepare_s > 0.0
+
+
+def test_scan_context_distance_rejects_before_icp():
+    eye = np.eye(4)
+    a = verify.prepare(
+        downsample_with_normals(seen_from(street_scene(0), eye, 1), verify.DEFAULT_VOXEL)
+    )
+    b = verify.prepare(
+        downsample_with_normals(seen_from(street_scene(7), eye, 2), verify.DEFAULT_VOXEL)
+    )
+    d = verify.scan_context_distance(a, b)
+    cut = verify.register(a, b, max_sc_distance=d - 1e-6)
+    assert cut.fitness == 0.0 and np.isnan(cut.information).all()
+    kept = verify.register(a, b, max_sc_distance=d + 1e-6)
+    assert kept.fitness == verify.register(a, b).fitness

@@ -89,3 +89,18 @@ def test_early_rejection_keeps_true_pairs_and_skips_the_rest():
     assert fast.fitness == full.fitness and np.isfinite(fast.information).all()
     wrong = verify.register(query, other, min_fitness=verify.DEFAULT_FITNESS)
     assert wrong.fitness < verify.DEFAULT_FITNESS and np.isnan(wrong.information).all()
+
+
+def test_prepared_scans_register_as_the_arrays_do():
+    world = street_scene(2)
+    T_query = _pose(-1.0, 1.5, 35.0)
+    cand = downsample_with_normals(seen_from(world, np.eye(4), 1), verify.DEFAULT_VOXEL)
+    query = downsample_with_normals(seen_from(world, T_query, 2), verify.DEFAULT_VOXEL)
+    arrays = verify.register(query, cand)
+    prepared = verify.register(verify.prepare(query), verify.prepare(cand))
+    np.testing.assert_allclose(prepared.T_candidate_query, arrays.T_candidate_query, atol=1e-9)
+    assert prepared.fitness == arrays.fitness
+    np.testing.assert_allclose(prepared.information, arrays.information)
+    # The fine round's source: every structure point and a share of the ground.
+    p = verify.prepare(query)
+    assert len(p.structure.points) < len(p.source.points) < len(p.cloud.points)
