@@ -5,8 +5,9 @@
 
 The run's checkpoint describes every cached frame; each frame's top candidates at least
 eval.min_gap frames older (sequence means when eval.sequence_length > 1) are registered to it
-and the best one passing eval.verify_fitness becomes an edge match -> query (what
-LoopDetector.add returns, frame by frame, on the same inputs).
+in the descriptor's order until one reaches eval.verify_stop_fitness, and the best one
+passing eval.verify_fitness becomes an edge match -> query (what LoopDetector.add returns,
+frame by frame, on the same inputs).
 """
 
 from __future__ import annotations

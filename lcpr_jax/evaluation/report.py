@@ -73,19 +73,24 @@ def _pose_error_lines(methods: dict, columns: list[str]) -> list[str]:
             rows.append(
                 f"| {name} | {c} | {err.get('num_loops', '-')} | {_stat(err, 'translation_m')} m "
                 f"| {_stat(err, 'yaw_deg')} deg | {ms['registration']:.0f} + {ms['reading']:.1f}"
-                f" + {prep:.0f} |"
+                f" + {prep:.0f} | {_ms(ms.get('cpu'))} |"
             )
     if not rows:
         return []
     return [
         "",
         "**Accepted true loops: relative pose error (median / 95th percentile) and "
-        "verification ms a query (registration + reading + preparing frames)**",
+        "verification ms a query (wall: registration + reading + preparing frames; process "
+        "CPU time)**",
         "",
-        "| Method | Sequence | Loops | Translation | Yaw | ms |",
-        "|:---|:---|---:|---:|---:|---:|",
+        "| Method | Sequence | Loops | Translation | Yaw | ms | CPU ms |",
+        "|:---|:---|---:|---:|---:|---:|---:|",
         *rows,
     ]
+
+
+def _ms(value) -> str:
+    return "-" if value is None else f"{value:.0f}"
 
 
 def _stat(err: dict, key: str) -> str:

@@ -9,6 +9,7 @@ what a pose-graph back end would receive.
 from __future__ import annotations
 
 import time
+from collections import Counter
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -25,7 +26,8 @@ class VerifiedResult(PRResult):
     pose_error: {"num_loops", "translation_m": {"median", "p95"}, "yaw_deg": {...}}, empty
       when the data has no ground-truth poses.
     verify_ms: mean milliseconds a query: {"registration", "reading", "preparing"} (reading
-      the cached scans; preparing: clouds and Scan Context, once per frame, verify.prepare).
+      the cached scans; preparing: clouds and Scan Context, once per frame, verify.prepare),
+      wall time, and "cpu": the process CPU time of all three (all threads).
     """
 
     pose_error: dict = field(default_factory=dict)
@@ -83,32 +85,37 @@ class Verified:
 
 
 class PreparedFrames:
-    """PreparedScans (verify.prepare) of a ScanIndex's rows, made on first use and kept for
-    the last `size` rows used (about 1 MB a frame at the 0.6 m voxel), so each frame is read
-    and prepared once however many pairs it is in. `reading_s` / `prepare_s` add up the time
-    spent reading scans and preparing them."""
+    """PreparedScans (verify.prepare) of a ScanIndex's rows, made on first use, so each frame
+    is read and prepared once however many pairs it is in. `uses` ({row: count}, when the
+    caller knows its pairs in advance) drops a frame after its last planned use; otherwise,
+    and beyond `size` frames kept (about 1 MB a frame at the 0.6 m voxel), the least recently
+    used goes. `reading_s` / `prepare_s` add up the time spent reading and preparing."""
 
-    def __init__(self, index, voxel: float, size: int = 256):
+    def __init__(self, index, voxel: float, size: int = 512, uses: dict | None = None):
         from collections import OrderedDict
 
         self.index, self.voxel, self.size = index, float(voxel), int(size)
+        self.uses = None if uses is None else dict(uses)
         self._kept = OrderedDict()
         self.reading_s = self.prepare_s = 0.0
 
     def __getitem__(self, row: int) -> verify.PreparedScan:
         row = int(row)
-        if row in self._kept:
-            self._kept.move_to_end(row)
-            return self._kept[row]
-        t0 = time.perf_counter()
-        points = self.index.scan(row)
-        t1 = time.perf_counter()
-        prepared = verify.prepare(points, self.voxel)
-        self.prepare_s += time.perf_counter() - t1
-        self.reading_s += t1 - t0
-        self._kept[row] = prepared
-        if len(self._kept) > self.size:
-            self._kept.popitem(last=False)
+        prepared = self._kept.pop(row, None)
+        if prepared is None:
+            t0 = time.perf_counter()
+            points = self.index.scan(row)
+            t1 = time.perf_counter()
+            prepared = verify.prepare(points, self.voxel)
+            self.prepare_s += time.perf_counter() - t1
+            self.reading_s += t1 - t0
+        left = None
+        if self.uses is not None and row in self.uses:
+            left = self.uses[row] = self.uses[row] - 1
+        if left is None or left > 0:
+            self._kept[row] = prepared  # most recently used last
+            if len(self._kept) > self.size:
+                self._kept.popitem(last=False)
         return prepared
 
 
@@ -157,12 +164,24 @@ def verify_neighbours(
     rmse = np.full(q_num, np.nan)
     info = np.full((q_num, 6, 6), np.nan)
     reg_s = 0.0
-    q_frames = PreparedFrames(queries, voxel)
-    # One sequence against itself (the loop protocol): one store, a query is a later candidate.
-    db_frames = q_frames if database is queries else PreparedFrames(database, voxel)
+    cpu0 = time.process_time()
+    # Each frame is kept until its last planned use (as query or candidate).
+    cand_rows = [
+        [int(c) for c in neighbours.indices[q, :top_k] if c >= 0]
+        if neighbours.db_sizes[q] > 0
+        else []
+        for q in range(q_num)
+    ]
+    db_uses = Counter(c for row in cand_rows for c in row)
+    if database is queries:  # one sequence against itself (the loop protocol): one store
+        db_uses.update(q for q in range(q_num) if cand_rows[q])
+        q_frames = db_frames = PreparedFrames(queries, voxel, uses=db_uses)
+    else:
+        q_frames = PreparedFrames(queries, voxel, uses={q: 1 for q in range(q_num)})
+        db_frames = PreparedFrames(database, voxel, uses=db_uses)
     for q in range(q_num):
-        cands = [int(c) for c in neighbours.indices[q, :top_k] if c >= 0]
-        if not cands or neighbours.db_sizes[q] == 0:
+        cands = cand_rows[q]
+        if not cands:
             continue
         query = q_frames[q]
         scans = [db_frames[c] for c in cands]
@@ -189,6 +208,8 @@ def verify_neighbours(
         "registration": 1e3 * reg_s / done,
         "reading": 1e3 * read_s / done,
         "preparing": 1e3 * prep_s / done,
+        # Process CPU time, all threads: what a busy shared machine inflates far less.
+        "cpu": 1e3 * (time.process_time() - cpu0) / done,
     }
     return Verified(
         Neighbours(idx, dist, neighbours.db_sizes), transforms, fitness, rmse, info, timing

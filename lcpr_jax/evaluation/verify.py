@@ -3,11 +3,15 @@
 Coarse: the yaw of Scan Context's best column shift (the descriptor's own alignment, no
 features to compute). Fine: point-to-plane ICP (Open3D), first on a grid twice as coarse
 with a wide correspondence distance that pulls in lane offsets of a few metres, then on the
-voxel-downsampled scans with a tight one. The fitness counts structure only: the share of
+voxel-downsampled scans with a tight one (source: the structure points and a quarter of the
+ground, 5 iterations from the coarse pose). The fitness counts structure only: the share of
 the query's non-horizontal points (walls, poles, trees; normal |z| < 0.8) within
 `fitness_distance` of the candidate after alignment, because ground matches ground at any
 wrong place (the synthetic town: all points 0.42-0.64 on true pairs, 0.14-0.46 on wrong
 ones; structure 0.69-0.77 against 0.02-0.13).
+What a frame needs for any pair (clouds, coarse grid, structure points, Scan Context) is
+made once by `prepare`; a caller that registers a frame more than once keeps its
+PreparedScan (evaluation/verified_search.py PreparedFrames does).
 Open3D is imported inside the functions: the network and training run without it.
 """
 
@@ -26,9 +30,10 @@ from lcpr_jax.open3d_import import import_open3d
 # 0.31; places > 20 m apart mostly 0.02-0.2 (one look-alike of the demo town at 0.34).
 DEFAULT_FITNESS = 0.3
 # Register a query's candidates in the descriptor's order and stop at the first whose fitness
-# reaches this: far above any wrong place measured (<= 0.34), so the ones after it could only
-# replace one true loop with another (true pairs: 0.42-0.78).
-DEFAULT_STOP_FITNESS = 0.5
+# reaches this. Demo town 02 (realistic world): true pairs 0.41 / 0.51 / 0.67 (5th / 50th /
+# 95th percentile, 96 % at least 0.4), pairs over 5.7 m apart at most 0.36 (that one 5.7 m,
+# the rest under 0.3); so what stopping skips could only replace a true loop with another.
+DEFAULT_STOP_FITNESS = 0.4
 # Reject a pair before any ICP when its Scan Context distance is above this (None: never).
 DEFAULT_MAX_SC_DISTANCE = None
 DEFAULT_VOXEL = 0.6  # metres, the verification cache's grid
@@ -38,6 +43,7 @@ FINE_DISTANCE = 0.6  # metres: second round
 ICP_ITERATIONS = 10  # the coarse round's most
 FINE_ITERATIONS = 5  # the fine round starts from the coarse one's pose: a few suffice
 CONVERGED = 1e-4  # relative change of fitness and RMSE that ends an ICP round
+MIN_POINTS = 10  # a scan with fewer points (on the voxel grid) is rejected unregistered
 GROUND_STRIDE = 4  # the fine round's source: all structure points, every 4th other one
 HORIZONTAL_NORMAL_Z = 0.8  # |normal z| above this: ground or roof, left out of the fitness
 
@@ -198,6 +204,8 @@ def register(
         shift = sc.yaw_shift(src.scan_context, tgt.scan_context)
         init = yaw_matrix(shift * 2.0 * np.pi / sc.NUM_SECTORS)
     T = np.asarray(init, np.float64)
+    if len(src) < MIN_POINTS or len(tgt) < MIN_POINTS:  # an empty frame matches nothing
+        return Registration(np.array(T), 0.0, float("nan"), no_info)
     if max_sc_distance is not None and scan_context_distance(src, tgt) > max_sc_distance:
         return Registration(np.array(T), 0.0, float("nan"), no_info)
     plane = reg.TransformationEstimationPointToPlane()

@@ -46,7 +46,7 @@ def test_rows_scores_pose_errors_and_table(monkeypatch):
     assert verified.recall_at["1"] == 1.0 and verified.recall_at_100_precision == 1.0
     assert verified.pose_error["num_loops"] == 4
     assert verified.pose_error["translation_m"]["p95"] < 0.1
-    assert set(verified.verify_ms) == {"registration", "reading", "preparing"}
+    assert set(verified.verify_ms) == {"registration", "reading", "preparing", "cpu"}
     results = {
         "protocol": "loop",
         "sequences": ["00"],

@@ -51,7 +51,7 @@ def test_verify_neighbours_reranks_rejects_and_measures_pose_error():
     assert np.isinf(out.neighbours.distances[1]).all()  # nothing accepted
     assert list(out.neighbours.indices[1]) == [0, 1, 2]  # order kept
     assert np.isnan(out.transforms[1]).all()
-    assert set(out.verify_ms) == {"registration", "reading", "preparing"}
+    assert set(out.verify_ms) == {"registration", "reading", "preparing", "cpu"}
     assert np.isfinite(out.information[0]).all() and np.isnan(out.information[1]).all()
 
     errors = pose_errors(out, ScanIndex([queries]), ScanIndex([database]), np.array([True, False]))
@@ -91,6 +91,10 @@ def test_candidates_after_a_confident_one_are_not_registered():
     assert all(r is not None for r in every) and every[2].fitness >= 0.5
     # Frames are read and prepared once: a second look is the same object.
     assert frames[1] is cands[1] and frames.prepare_s > 0.0
+    # A frame with a planned number of uses is dropped after the last one.
+    planned = PreparedFrames(ScanIndex([db]), verify.DEFAULT_VOXEL, uses={0: 2})
+    first = planned[0]
+    assert planned[0] is first and planned[0] is not first
 
 
 def test_scan_context_distance_rejects_before_icp():

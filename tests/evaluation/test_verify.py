@@ -104,3 +104,11 @@ def test_prepared_scans_register_as_the_arrays_do():
     # The fine round's source: every structure point and a share of the ground.
     p = verify.prepare(query)
     assert len(p.structure.points) < len(p.source.points) < len(p.cloud.points)
+
+
+def test_an_empty_scan_is_rejected_not_an_error():
+    query = downsample_with_normals(seen_from(street_scene(0), np.eye(4), 1), verify.DEFAULT_VOXEL)
+    empty = np.zeros((0, 6), np.float32)
+    for a, b in ((query, empty), (empty, query)):
+        result = verify.register(a, b, min_fitness=verify.DEFAULT_FITNESS)
+        assert result.fitness == 0.0 and np.isnan(result.information).all()
