@@ -382,10 +382,10 @@ def _eval_config() -> ml_collections.ConfigDict:
     e.verify_fitness = 0.3
     e.verify_voxel = 0.6  # metres, the grid of the downsampled scans verification reads
     # Candidates are registered in the descriptor's order until one reaches
-    # verify_stop_fitness (0: register all top k and keep the best); on the demo town 96 % of
-    # true pairs reach 0.4, places over 5.7 m apart at most 0.36. verify_max_sc_distance > 0
+    # verify_stop_fitness (0: register all top k and keep the best; see verify.py for why
+    # 0.5 and not lower). verify_max_sc_distance > 0
     # rejects a pair whose Scan Context distance is above it before any ICP (0: off).
-    e.verify_stop_fitness = 0.4
+    e.verify_stop_fitness = 0.5
     e.verify_max_sc_distance = 0.0
     e.sequence_length = 0
     return e

@@ -31,9 +31,11 @@ from lcpr_jax.open3d_import import import_open3d
 DEFAULT_FITNESS = 0.3
 # Register a query's candidates in the descriptor's order and stop at the first whose fitness
 # reaches this. Demo town 02 (realistic world): true pairs 0.41 / 0.51 / 0.67 (5th / 50th /
-# 95th percentile, 96 % at least 0.4), pairs over 5.7 m apart at most 0.36 (that one 5.7 m,
-# the rest under 0.3); so what stopping skips could only replace a true loop with another.
-DEFAULT_STOP_FITNESS = 0.4
+# 95th percentile), pairs over 5.7 m apart at most 0.36. 0.4 stopped at the first candidate
+# for 96 % of the true pairs but cut Scan Context + verification's recall at 100 % precision
+# from 0.980 to 0.956: a neighbour 5-6 m away (a false positive at d_pos = 5 m) reaches 0.4
+# before the nearer frame behind it is tried; at 0.5 the rows equal registering all top k.
+DEFAULT_STOP_FITNESS = 0.5
 # Reject a pair before any ICP when its Scan Context distance is above this (None: never).
 DEFAULT_MAX_SC_DISTANCE = None
 DEFAULT_VOXEL = 0.6  # metres, the verification cache's grid
