@@ -12,7 +12,13 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from lcpr_jax.ops.distance import squared_distance
+
+def squared_distance(dx: jax.Array, dy: jax.Array, dz: jax.Array) -> jax.Array:
+    """`dx*dx + dy*dy + dz*dz` rounded as NumPy rounds it, in operators ONNX has:
+    `max(p*p, 0)` keeps each product rounded on its own (no fused multiply-add), where
+    lcpr_jax.ops.distance clears the sign bit with a bitcast that ONNX Runtime lacks."""
+    return jnp.maximum(dx * dx, 0.0) + jnp.maximum(dy * dy, 0.0) + jnp.maximum(dz * dz, 0.0)
+
 
 # Width of the first level of the two-level argmax (as lcpr_jax.ops.fps).
 _BLOCK = 128
