@@ -1,63 +1,123 @@
 """Synthetic cross-scene benchmark (paper Tables I-III on the synthetic world): viewpoint,
-seasonal and cross-scene change, one Markdown table. Demo size by default (runs on a CPU).
+seasonal and cross-scene change, one Markdown table with mean and spread over several
+evaluation towns per column. Demo size by default (runs on a CPU).
 
   python -m lcpr_jax.experiments.cross_scene --workdir runs/cross_scene
   python -m lcpr_jax.experiments.cross_scene --workdir runs/cross_scene \
-      --config configs/cross_scene.py:tiny --runs-variants lidar_only,concat
+      --config configs/cross_scene.py:tiny --runs-variants pointnetvlad,projection_fusion
 
 Variants as in configs/default.py (size "", "paper" or "tiny", plus ablations/baselines).
+
+Towns (world seeds; a seed is a town, the same seed is the same town):
+- training, seeds 10-15: one town of each preset (same direction, reverse, lane offset, rain,
+  summer and winter sessions of one town sharing its world frame, waterway);
+- validation, seeds 16-19: one town per column (what picks the best checkpoint);
+- evaluation, seeds 30-44: `towns` towns per column, never seen in training or validation.
 """
 
 import ml_collections
 
 from configs import default
 
-# Evaluation towns use world seeds 20-24, training towns 10-12: no town is seen in training.
-# Frames: (training, validation, evaluation, waterway) per sequence; the canal loop is
-# longer than a town loop, so fewer frames than ~160 leave no frame within d_pos of another.
-_FRAMES = {"": (400, 300, 400, 400), "paper": (400, 300, 400, 400), "tiny": (40, 40, 60, 160)}
+# Frames per sequence: (training, validation, evaluation, validation/evaluation waterway).
+# A town loop is 1.5 m a frame long, so fewer frames give a smaller town; the canal loop is
+# at least 400 m, so fewer than ~160 frames leave no frame within d_pos of another pass.
+_FRAMES = {"": (300, 160, 200, 240), "paper": (300, 160, 200, 240), "tiny": (60, 40, 40, 160)}
+# Evaluation towns per column (at least 3 give a spread); tiny: a smoke run.
+_TOWNS = {"": 3, "paper": 3, "tiny": 2}
+
+TRAIN_TOWNS = (
+    # (name, preset, seed); summer and winter of seed 13 are one town, two sessions.
+    ("00", "urban-loop", 10),
+    ("01", "urban-reverse", 11),
+    ("02", "urban-offset", 12),
+    ("03", "seasons-summer", 13),
+    ("04", "seasons-winter", 13),
+    ("05", "waterway", 14),
+    ("06", "urban-rain", 15),
+)
+VAL_TOWNS = (
+    ("07", "urban-loop", 16),
+    ("08", "urban-reverse", 17),
+    ("09", "urban-offset", 18),
+    ("10", "seasons-summer", 19),
+    ("11", "seasons-winter", 19),
+    ("12", "waterway", 16),  # a canal world: seed 16 is not the town of sequence 07
+)
+# Columns: (name, protocol, preset(s), first world seed of its evaluation towns).
+COLUMNS = (
+    ("same direction", "loop", ("urban-loop",), 30),
+    ("reverse", "loop", ("urban-reverse",), 33),
+    ("lane offset", "loop", ("urban-offset",), 36),
+    ("summer -> winter", "split", ("seasons-summer", "seasons-winter"), 39),
+    ("waterway", "loop", ("waterway",), 42),
+)
+
+
+def _frames(preset: str, n: int, water_n: int) -> int:
+    return water_n if preset == "waterway" else n
 
 
 def get_config(variant: str = ""):
     config = default.get_config(variant)
     size = next((p for p in (variant or "").split("+") if p in ("paper", "tiny")), "")
     train_n, val_n, eval_n, water_n = _FRAMES[size]
+    num_towns = _TOWNS[size]
     d = config.data
     d.format = "synthetic"
-    d.root = "data/cross_scene"
-    d.synthetic_sequences = (
-        # Training (urban only): a loop driven twice the same way and one driven in reverse.
-        ("00", "urban-loop", 10, train_n),
-        ("01", "urban-reverse", 11, train_n),
-        ("02", "urban-loop", 12, val_n),  # validation town
-        # Evaluation towns.
-        ("10", "urban-loop", 20, eval_n),  # viewpoint: same-direction revisits
-        ("11", "urban-reverse", 21, eval_n),  # viewpoint: reverse-direction revisits
-        ("12", "urban-offset", 22, eval_n),  # viewpoint: second pass 3.5 m to the side
-        ("13", "seasons-summer", 23, eval_n),  # season: database (same town as 14)
-        ("14", "seasons-winter", 23, eval_n),  # season: queries
-        ("15", "waterway", 24, water_n),  # cross-scene: never trained on
-    )
-    d.train_sequences = ("00", "01")
-    d.val_sequences = ("02",)
+    d.root = "data/cross_scene" if size != "tiny" else "data/cross_scene_tiny"
+    specs = [(n, p, s, _frames(p, train_n, max(train_n, water_n))) for n, p, s in TRAIN_TOWNS]
+    specs += [(n, p, s, _frames(p, val_n, water_n)) for n, p, s in VAL_TOWNS]
+    columns = []
+    number = 20
+    for name, protocol, presets, first_seed in COLUMNS:
+        towns = []
+        for t in range(num_towns):
+            town = []
+            for preset in presets:  # split: the database session, then the queries
+                seq = f"{number:02d}"
+                number += 1
+                specs.append((seq, preset, first_seed + t, _frames(preset, eval_n, water_n)))
+                town.append(seq)
+            towns.append(tuple(town))
+        columns.append((name, protocol, tuple(towns)))
+    d.synthetic_sequences = tuple(specs)
+    d.train_sequences = tuple(n for n, _, _ in TRAIN_TOWNS)
+    d.val_sequences = ("07", "08", "09", "12")  # loop protocol
+    d.val_splits = (("10", "11"),)  # split protocol: (database, queries)
+    # The two seasons of training town 13 share one world frame: mined across them.
+    d.frame_groups = (("03", "04"),)
+    # Training: hard negatives and every augmentation (lcpr_jax/data/augment.py).
+    d.mining = "hard"
+    d.augment = True
+    d.augment_gamma = 0.2
+    d.augment_hue = 0.03
+    d.augment_blur = 1.0
+    d.augment_noise = 4.0
+    d.augment_crop = 0.1
+    d.augment_point_dropout = 0.1
+    d.augment_point_jitter = 0.02
     config.eval.scan_context = True
+    config.eval.verify_top_k = 0  # registration rows are not rivals and cost minutes
+    config.eval.min_gap = 50 if size != "tiny" else 10
 
     b = ml_collections.ConfigDict()
-    # Table columns: (name, protocol, sequences); split: the database first, then queries.
-    b.columns = (
-        ("same direction", "loop", ("10",)),
-        ("reverse", "loop", ("11",)),
-        ("lane offset", "loop", ("12",)),
-        ("summer -> winter", "split", ("13", "14")),
-        ("waterway", "loop", ("15",)),
-    )
+    # Table columns: (name, protocol, towns); a town is (sequence,) for loop, and
+    # (database, queries) for split.
+    b.columns = tuple(columns)
     # Columns that also report recall at 100 % precision (paper Table III).
     b.recall_columns = ("waterway",)
-    # Extra trained rows (ablations, baselines of configs/default.py), e.g. ("lidar_only",).
+    # Extra trained rows (ablations, baselines of configs/default.py), e.g. ("pointnetvlad",).
     b.runs_variants = ()
     config.benchmark = b
+    if size == "":
+        # The training budget of every trained row (stated under the table).
+        config.train.max_steps = 400
+        config.train.eval_every = 100
+        config.train.checkpoint_every = 100
+        config.train.mining_every = 100
     if size == "tiny":
-        config.eval.min_gap = 10
+        config.data.d_neg = 25.0  # tiny towns are ~50 m across
         config.eval.batch_size = 8
         config.data.prefetch = 1
     return config

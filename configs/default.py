@@ -268,6 +268,9 @@ def _data_config(size: str) -> ml_collections.ConfigDict:
     d.cache_dir = ""  # empty: <root>/cache
     d.train_sequences = ("00",)
     d.val_sequences = ("01",)
+    # Validation by the split protocol too: (database, queries) pairs of sequences; the
+    # checkpoint score is the mean over val_sequences (loop) and these.
+    d.val_splits = ()
     # Inputs of the network (DESIGN.md section 1).
     d.image_size = (96, 320)  # (H, W)
     d.num_points = 8192
@@ -289,6 +292,9 @@ def _data_config(size: str) -> ml_collections.ConfigDict:
     d.neighbour_positives = True
     # Sequences share one world frame (NCLT sessions, seasons): mine tuples across them.
     d.shared_world_frame = False
+    # ... or only some of them: tuples of sequence names that share one frame (consecutive
+    # in train_sequences), e.g. (("03", "04"),) for two sessions of one town among others.
+    d.frame_groups = ()
     # Negatives: "random" beyond d_neg, or "hard": every train.mining_every steps the
     # training frames are embedded with the current weights and each query's negatives come
     # from its hard_negative_pool nearest (by descriptor) frames beyond d_neg, each slot a
@@ -312,6 +318,17 @@ def _data_config(size: str) -> ml_collections.ConfigDict:
     d.augment_yaw_deg = 10.0
     d.augment_translation_m = 0.5
     d.augment_color_jitter = 0.2
+    # Further augmentation, each off at 0 (configs/cross_scene.py turns them on; see
+    # lcpr_jax/data/augment.py): image crop-resize (fraction of the size), gamma (log range),
+    # hue (turns), blur (max sigma, pixels), noise (max sigma, 0-255); point dropout (max
+    # fraction, refilled by copies) and jitter (sigma, metres).
+    d.augment_crop = 0.0
+    d.augment_gamma = 0.0
+    d.augment_hue = 0.0
+    d.augment_blur = 0.0
+    d.augment_noise = 0.0
+    d.augment_point_dropout = 0.0
+    d.augment_point_jitter = 0.0
     if size == "tiny":
         d.image_size = (48, 128)
         d.num_points = 1024

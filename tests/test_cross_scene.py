@@ -1,5 +1,5 @@
 """The synthetic cross-scene benchmark: its config, the table merge (fast) and the whole
-command at the tiny size (slow: it generates nine sequences and trains)."""
+command at the tiny size (slow: it generates two towns a column and trains)."""
 
 from __future__ import annotations
 
@@ -36,79 +36,160 @@ def _metrics(f1, r100=0.0, queries=10):
 
 def _columns():
     return bt.parse_columns(
-        (("same", "loop", ("10",)), ("winter", "split", ("13", "14")), ("water", "loop", ("15",)))
+        (
+            ("same", "loop", (("10",), ("11",), ("12",))),
+            ("winter", "split", (("13", "14"), ("15", "16"), ("17", "18"))),
+        )
     )
 
 
+# Per row: max F1 on the three towns of "same", then of "winter".
+ROWS = {
+    "LCPR": ((0.9, 0.8, 0.7), (0.75, 0.7, 0.65)),
+    "LCPR image branch": ((0.6, 0.5, 0.4), (0.8, 0.7, 0.6)),  # winter: +0.05, std 0.1
+    "LCPR (untrained)": ((0.2, 0.2, 0.2), (0.3, 0.3, 0.3)),
+    "Scan Context": ((0.99, 0.99, 0.99), (0.6, 0.6, 0.6)),  # same: +0.19 > std 0.1
+    "pointnetvlad": ((0.85, 0.8, 0.75), (0.9, 0.9, 0.9)),  # winter: +0.2 > 0.05
+}
+
+
 def _fake_results():
-    loop = {
-        "methods": {
-            "LCPR": {"10": _metrics(0.9), "15": _metrics(0.5, 0.25)},
-            "LCPR image branch": {"10": _metrics(0.6), "15": _metrics(0.7, 0.1)},
-            "LCPR (untrained)": {"10": _metrics(0.2), "15": _metrics(0.1)},
-            "Scan Context": {"10": _metrics(0.8), "15": _metrics(0.4)},
-            "lidar_only": {"10": _metrics(0.85), "15": _metrics(0.3)},
-        }
-    }
-    split = {
-        "methods": {
-            "LCPR": {"14": _metrics(0.75, queries=20)},
-            "LCPR image branch": {"14": _metrics(0.5)},
-            "LCPR (untrained)": {"14": _metrics(0.3)},
-            "Scan Context": {"14": _metrics(0.6)},
-            "lidar_only": {"14": _metrics(0.65)},
-        }
-    }
-    return {"same": loop, "water": loop, "winter": split}
+    """evaluate()-like dicts: one for the loop column (all towns), one per split town."""
+    loop = {"methods": {}}
+    splits = [{"methods": {}} for _ in range(3)]
+    for method, (same, winter) in ROWS.items():
+        towns = zip(("10", "11", "12"), same, strict=True)
+        loop["methods"][method] = {s: _metrics(f) for s, f in towns}
+        for k, (q, f) in enumerate(zip(("14", "16", "18"), winter, strict=True)):
+            splits[k]["methods"][method] = {q: _metrics(f, queries=20)}
+    return {"same": [loop] * 3, "winter": splits}
 
 
-def test_config_trains_on_urban_towns_unseen_at_evaluation():
+def test_config_trains_on_mixed_towns_unseen_at_evaluation():
     config = _config()
     specs = {s[0]: s for s in config.data.synthetic_sequences}
-    train = [specs[s] for s in (*config.data.train_sequences, *config.data.val_sequences)]
-    evaluated = {s for c in bt.parse_columns(config.benchmark.columns) for s in c.sequences}
-    assert all(spec[1].startswith("urban") for spec in train)
-    assert {spec[2] for spec in train}.isdisjoint(specs[s][2] for s in evaluated)
-    presets = {specs[s][1] for s in evaluated}
-    assert {"urban-loop", "urban-reverse", "urban-offset", "waterway"} <= presets
-    assert {"seasons-summer", "seasons-winter"} <= presets
-    assert specs["13"][2] == specs["14"][2]  # the two seasons are one town
+    d = config.data
+    train = [specs[s] for s in d.train_sequences]
+    val = [specs[s] for s in (*d.val_sequences, *(x for p in d.val_splits for x in p))]
+    columns = bt.parse_columns(config.benchmark.columns)
+    evaluated = [specs[s] for c in columns for s in c.sequences]
+    # At least 6 training towns (world seeds) mixing every preset of the columns.
+    assert len({(s[1] == "waterway", s[2]) for s in train}) >= 6
+    wanted = {"urban-loop", "urban-reverse", "urban-offset", "seasons-summer", "seasons-winter",
+              "waterway"}  # fmt: skip
+    assert wanted <= {s[1] for s in train} and wanted <= {s[1] for s in val}
+    # Evaluation towns are neither training nor validation towns.
+    seen = {(s[1] == "waterway", s[2]) for s in (*train, *val)}
+    assert seen.isdisjoint((s[1] == "waterway", s[2]) for s in evaluated)
+    # Three towns a column, each its own world seed; the seasons of a town share one seed.
+    for c in columns:
+        assert len(c.towns) >= 3
+        assert len({specs[t[0]][2] for t in c.towns}) == len(c.towns)
+        for town in c.towns:
+            assert len({specs[s][2] for s in town}) == 1
+    assert ("03", "04") in d.frame_groups and specs["03"][2] == specs["04"][2]
+    assert d.mining == "hard" and d.augment
+    for key in ("augment_crop", "augment_gamma", "augment_hue", "augment_blur",
+                "augment_noise", "augment_point_dropout", "augment_point_jitter"):  # fmt: skip
+        assert d[key] > 0, key
+    # Frames a town no more than the earlier benchmark (400).
+    assert max(s[3] for s in specs.values()) <= 400
 
 
-def test_merge_takes_each_column_from_its_group_and_renames_rows():
+def test_spread_is_the_sample_std():
+    assert bt.spread([0.9, 0.8, 0.7]) == pytest.approx(0.1)
+    assert bt.spread([0.5]) == 0.0
+
+
+def test_merge_gives_mean_and_spread_over_the_towns_and_renames_rows():
     bench = bt.merge(_columns(), _fake_results())
-    assert bench["columns"] == ["same", "winter", "water"]
+    assert bench["columns"] == ["same", "winter"]
     rows = bench["methods"]
-    assert list(rows) == ["LCPR", "image branch", "untrained", "Scan Context", "lidar_only"]
-    assert rows["LCPR"]["winter"]["max_f1"] == 0.75
-    assert rows["LCPR"]["winter"]["num_queries"] == 20
-    assert rows["LCPR"]["water"]["recall_at_100_precision"] == 0.25
-    assert rows["lidar_only"]["same"]["max_f1"] == 0.85
+    assert list(rows) == ["LCPR", "image branch", "untrained", "Scan Context", "pointnetvlad"]
+    cell = rows["LCPR"]["same"]
+    assert cell["max_f1"] == pytest.approx(0.8) and cell["max_f1_std"] == pytest.approx(0.1)
+    assert (cell["max_f1_min"], cell["max_f1_max"]) == (0.7, 0.9)
+    assert [t["sequence"] for t in cell["towns"]] == ["10", "11", "12"]
+    assert rows["LCPR"]["winter"]["num_queries"] == 60 and cell["num_towns"] == 3
+    assert rows["pointnetvlad"]["winter"]["max_f1"] == pytest.approx(0.9)
 
 
-def test_markdown_has_recall_only_for_recall_columns_and_names_shortfalls():
+def test_a_row_missing_on_one_town_gets_no_cell():
+    results = _fake_results()
+    del results["winter"][1]["methods"]["pointnetvlad"]
+    bench = bt.merge(_columns(), results)
+    assert "winter" not in bench["methods"]["pointnetvlad"]
+    assert "same" in bench["methods"]["pointnetvlad"]
+
+
+def test_behind_only_where_the_gap_exceeds_the_spread():
+    bench = bt.merge(_columns(), _fake_results())
+    verdicts = {(c["column"], c["row"]): c["verdict"] for c in bt.compare(bench)}
+    assert verdicts[("same", "Scan Context")] == "behind"  # +0.19, spread 0.1
+    assert verdicts[("winter", "pointnetvlad")] == "behind"  # +0.2, spread 0.05
+    assert verdicts[("winter", "image branch")] == "within"  # +0.05, spread 0.1
+    assert verdicts[("same", "pointnetvlad")] == "within"  # 0.0
+    assert verdicts[("same", "untrained")] == "ahead"
+    assert verdicts[("winter", "Scan Context")] == "ahead"  # -0.1, spread 0.05 (LCPR's)
+    assert bt.shortfalls(bench) == [
+        "same: Scan Context 0.990 (LCPR 0.800, spread 0.100)",
+        "winter: pointnetvlad 0.900 (LCPR 0.700, spread 0.050)",
+    ]
+
+
+def test_targets_use_the_means():
+    bench = bt.merge(_columns(), _fake_results())
+    lines = bt.targets(bench)
+    # The image branch's winter mean 0.7 equals LCPR's: "at least" holds.
+    assert lines[0].endswith(": met")
+    assert bt.learned_baselines(bench) == ["pointnetvlad"]
+    # All columns but one (4 of 5 on the benchmark): 1 of 2 here; the tie on "same" counts.
+    assert lines[1] == "fused mean >= pointnetvlad on 1 of 2 columns: met"
+    bench["methods"]["pointnetvlad"]["same"]["max_f1"] = 0.81
+    bench["methods"]["image branch"]["same"]["max_f1"] = 0.85
+    lines = bt.targets(bench)
+    assert "not met: same (image branch 0.850 > 0.800)" in lines[0]
+    assert lines[1] == "fused mean >= pointnetvlad on 0 of 2 columns: not met"
+
+
+def test_markdown_shows_mean_and_spread_the_rule_and_the_budget():
     bench = bt.merge(_columns(), _fake_results())
     bench["wall_time_s"] = 120.0
-    table = bt.markdown(bench, recall_columns=("water",))
-    header = next(line for line in table.splitlines() if line.startswith("| Method"))
-    assert header == "| Method | same | winter | water | water R@100%P |"
-    lcpr = next(line for line in table.splitlines() if line.startswith("| LCPR |"))
-    assert lcpr == "| LCPR | **0.900** | **0.750** | 0.500 | **0.250** |"
-    # The image branch beats LCPR on the waterway, and the table says so.
-    assert bt.shortfalls(bench) == ["water: image branch max F1 0.700 >= LCPR 0.500"]
-    assert "not ahead on: water: image branch" in table
-    # So does a baseline run that beats it.
-    bench["methods"]["overlap_transformer"] = {"same": {**bench["methods"]["LCPR"]["same"],
-                                                        "max_f1": 0.95}}  # fmt: skip
-    assert bt.shortfalls(bench)[0] == "same: overlap_transformer max F1 0.950 >= LCPR 0.900"
+    bench["budget"] = "Budget of every trained row: 400 steps."
+    table = bt.markdown(bench, recall_columns=("winter",))
+    lines = table.splitlines()
+    header = next(line for line in lines if line.startswith("| Method | same"))
+    assert header == "| Method | same | winter | winter R@100%P |"
+    lcpr = next(line for line in lines if line.startswith("| LCPR |"))
+    assert lcpr == "| LCPR | 0.800 ± 0.100 | 0.700 ± 0.050 | 0.000 ± 0.000 |"
+    assert "| Scan Context | **0.990 ± 0.000** |" in table
+    assert "| LCPR | 0.700 - 0.900 | 0.650 - 0.750 |" in table
+    rule = "behind (a gap larger than the larger std of the two rows) on: same: Scan Context"
+    assert rule in table
+    assert "Within the spread, no ranking (gap rival - LCPR): same: pointnetvlad (+0.000)" in table
+    assert "same: 3 towns (10, 11, 12), 30 queries" in table
+    assert "Budget of every trained row: 400 steps." in table
+    assert "Target: fused mean >= pointnetvlad on 1 of 2 columns: met." in table
     assert "Wall time: 2.0 min" in table
 
 
 def test_columns_are_checked():
     with pytest.raises(ConfigError, match="expected 'loop' with one sequence"):
-        bt.parse_columns((("seasons", "split", ("13",)),))
+        bt.parse_columns((("seasons", "split", (("13",),)),))
     with pytest.raises(ConfigError, match="protocol 'knn'"):
         bt.parse_columns((("x", "knn", ("10",)),))
+    # One town given as its sequences.
+    (col,) = bt.parse_columns((("s", "split", ("13", "14")),))
+    assert col.towns == (("13", "14"),) and col.sequences == ("13", "14")
+
+
+def test_budget_text_states_steps_batch_and_augmentation():
+    from lcpr_jax.experiments.cross_scene import budget_text
+
+    text = budget_text(_config())
+    assert "400 steps, batch 8 tuples of 4" in text
+    assert "hard negatives" in text and "crop-resize 0.1" in text and "dropout 0.1" in text
+    assert "07, 08, 09, 12, 10->11" in text
 
 
 def test_variant_config_swaps_the_model_and_its_training_recipe():
@@ -136,6 +217,8 @@ def test_variant_config_swaps_the_model_and_its_training_recipe():
 
 @pytest.mark.slow
 def test_cross_scene_command_at_tiny_size(tmp_path):
+    """Two towns a column at the tiny size, two training steps: every row on every column,
+    mean and spread from both towns."""
     workdir = tmp_path / "run"
     proc = subprocess.run(
         [
@@ -143,26 +226,19 @@ def test_cross_scene_command_at_tiny_size(tmp_path):
             f"--config={CONFIG_FILE}:tiny", f"--config.data.root={tmp_path / 'data'}",
             "--config.train.max_steps=2",
         ],
-        cwd=REPO_ROOT, capture_output=True, text=True, timeout=900,
+        cwd=REPO_ROOT, capture_output=True, text=True, timeout=1800,
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr[-3000:]
     bench = json.loads((workdir / "benchmark.json").read_text())
     columns = [c[0] for c in _config("tiny").benchmark.columns]
     assert bench["columns"] == columns
-    for row in ("LCPR", "image branch", "point branch", "fusion branch", "untrained"):
+    for row in ("LCPR", "image branch", "point branch", "fusion branch", "untrained",
+                "Scan Context"):  # fmt: skip
         assert set(bench["methods"][row]) == set(columns), row
-        assert all(math.isfinite(v["max_f1"]) for v in bench["methods"][row].values())
-    assert "Scan Context" in bench["methods"]
+        for cell in bench["methods"][row].values():
+            assert cell["num_towns"] == 2 and math.isfinite(cell["max_f1"])
+            assert cell["max_f1_min"] <= cell["max_f1"] <= cell["max_f1_max"]
     assert bench["methods"]["LCPR"]["summer -> winter"]["num_revisits"] > 0
     assert bench["methods"]["LCPR"]["waterway"]["num_revisits"] > 0
     assert (workdir / "benchmark.md").read_text() in proc.stdout
-    assert "waterway R@100%P" in bench["table"]
-
-
-def test_verification_and_sequence_rows_are_not_counted_as_shortfalls():
-    bench = bt.merge(_columns(), _fake_results())
-    better = {**bench["methods"]["LCPR"]["same"], "max_f1": 0.99}
-    bench["methods"]["+ verification"] = {"same": better}
-    bench["methods"]["Scan Context + sequence"] = {"same": better}
-    assert not any(line.startswith("same:") for line in bt.shortfalls(bench))
-    assert "| + verification | **0.990** |" in bt.markdown(bench)
+    assert "waterway R@100%P" in bench["table"] and "Budget of every trained row" in bench["table"]

@@ -9,7 +9,9 @@ Mining rule (DESIGN.md section 2), per query frame q:
 - negatives: frames farther than `d_neg` metres from q.
 - queries without a positive or with fewer than `num_negatives` negatives are skipped.
 Positions of different sequences are only compared when `data.shared_world_frame` is true
-(NCLT sessions, synthetic towns driven twice); otherwise each sequence is mined on its own.
+(NCLT sessions, synthetic towns driven twice), or, for some of them, when `data.frame_groups`
+lists them together (the summer and winter sessions of one synthetic town among other
+towns); otherwise each sequence is mined on its own.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from lcpr_jax.data.augment import augment_points, jitter_colour
+from lcpr_jax.data.augment import augment_image, augment_points, drop_and_jitter_points
 from lcpr_jax.data.cache import SequenceCache
 from lcpr_jax.data.mining import MinedTuples
 from lcpr_jax.data.prefetch import Prefetcher
@@ -84,18 +86,25 @@ def mine_tuples(
     num_negatives: int,
     neighbour_positives: bool = True,
     shared_world_frame: bool = False,
+    world_groups=None,
 ) -> TupleIndex:
     """Positives and negative counts of every frame from per-sequence `positions [N_k, 3]`
-    and `timestamps [N_k]` (see the module docstring for the rule)."""
+    and `timestamps [N_k]` (see the module docstring for the rule). `world_groups`: one
+    number per sequence, consecutive sequences of equal number share a world frame (default:
+    all one when `shared_world_frame`, else each its own)."""
     sizes = [len(p) for p in positions]
     offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
     seq_of = np.repeat(np.arange(len(sizes)), sizes)
     all_pos = np.concatenate([np.asarray(p, np.float64).reshape(-1, 3) for p in positions])
     all_t = np.concatenate([np.asarray(t, np.float64) for t in timestamps])
-    if shared_world_frame:
-        groups = [(0, int(offsets[-1]))]
-    else:
-        groups = [(int(offsets[k]), int(offsets[k + 1])) for k in range(len(sizes))]
+    if world_groups is None:
+        world_groups = [0] * len(sizes) if shared_world_frame else list(range(len(sizes)))
+    groups = []
+    for k, g in enumerate(world_groups):
+        if k and g == world_groups[k - 1]:
+            groups[-1] = (groups[-1][0], int(offsets[k + 1]))
+        else:
+            groups.append((int(offsets[k]), int(offsets[k + 1])))
     queries, positives, starts, stops, num_far = [], [], [], [], []
     for start, stop in groups:
         if stop - start < 2:
@@ -128,6 +137,29 @@ def mine_tuples(
         all_pos,
         float(d_neg),
     )
+
+
+def sequence_world_groups(names, data_config) -> list[int]:
+    """One mining group number per sequence of `names`: 0 for all when
+    `data.shared_world_frame`; otherwise sequences listed together in `data.frame_groups`
+    (tuples of names) share their first one's number, the rest have their own. A group's
+    sequences must follow each other in `names` (DataError naming them otherwise)."""
+    names = [str(n) for n in names]
+    if bool(data_config.get("shared_world_frame", False)):
+        return [0] * len(names)
+    out = list(range(len(names)))
+    for group in data_config.get("frame_groups", ()) or ():
+        members = [i for i, n in enumerate(names) if n in {str(g) for g in group}]
+        if not members:
+            continue
+        if members != list(range(members[0], members[0] + len(members))):
+            raise DataError(
+                f"data.frame_groups {tuple(group)}: these sequences are not consecutive in "
+                f"{names}, expected a group's sequences one after another"
+            )
+        for i in members:
+            out[i] = members[0]
+    return out
 
 
 class TupleBatches:
@@ -177,12 +209,22 @@ class TupleBatches:
         self.augment = bool(data_config.augment)
         self.yaw_deg = float(data_config.augment_yaw_deg)
         self.translation_m = float(data_config.augment_translation_m)
-        self.colour_jitter = float(data_config.augment_color_jitter)
+        self.image_augment = {
+            "crop": float(data_config.get("augment_crop", 0.0)),
+            "colour_jitter": float(data_config.augment_color_jitter),
+            "gamma": float(data_config.get("augment_gamma", 0.0)),
+            "hue": float(data_config.get("augment_hue", 0.0)),
+            "blur": float(data_config.get("augment_blur", 0.0)),
+            "noise": float(data_config.get("augment_noise", 0.0)),
+        }
+        self.point_dropout = float(data_config.get("augment_point_dropout", 0.0))
+        self.point_jitter_m = float(data_config.get("augment_point_jitter", 0.0))
         self.prefetch = int(data_config.prefetch)
         self.with_range_images = range_image_params(data_config) is not None
         if self.with_range_images:
             for c in caches:
                 lidar_extras(c, slice(0, 0), data_config)  # DataError now if one lacks them
+        world_groups = sequence_world_groups([c.name for c in caches], data_config)
         self.index = mine_tuples(
             [c.positions for c in caches],
             [c.timestamps for c in caches],
@@ -191,13 +233,12 @@ class TupleBatches:
             float(data_config.time_exclusion_s),
             self.num_negatives,
             neighbour_positives=bool(data_config.get("neighbour_positives", True)),
-            shared_world_frame=bool(data_config.get("shared_world_frame", False)),
+            world_groups=world_groups,
         )
         sizes = [len(c) for c in caches]
         self._offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
         # Mining group of every frame: positions of different groups do not compare.
-        shared = bool(data_config.get("shared_world_frame", False))
-        self.frame_groups = np.repeat(np.arange(len(caches)) * (not shared), sizes).astype(np.int32)
+        self.frame_groups = np.repeat(world_groups, sizes).astype(np.int32)
         # Hard mining (lcpr_jax.data.mining): None until the first refresh (random tuples).
         self.random_fraction = float(data_config.get("random_negative_fraction", 0.25))
         self._mined: MinedTuples | None = None
@@ -319,8 +360,10 @@ class TupleBatches:
             img, pts = self._frame(int(gid))
             if self.augment:
                 if img is not None:
-                    img = jitter_colour(img, rng, self.colour_jitter)
+                    img = augment_image(img, rng, self.image_augment)
                 pts = augment_points(pts, rng, self.yaw_deg, self.translation_m)
+                if self.point_dropout > 0 or self.point_jitter_m > 0:
+                    pts = drop_and_jitter_points(pts, rng, self.point_dropout, self.point_jitter_m)
             if img is not None:
                 images[pos] = img
             points[pos] = pts

@@ -1,42 +1,69 @@
-"""The cross-scene table: evaluate() results of several protocol groups merged into one
-Markdown table laid out like the paper's Tables I-III (methods as rows, challenges as columns)."""
+"""The cross-scene table: evaluate() results over several evaluation towns per challenge
+merged into one Markdown table laid out like the paper's Tables I-III (methods as rows,
+challenges as columns), each cell the mean over the column's towns with its spread.
+
+Ranking rule: a row is "behind" another on a column only where the gap between their means
+exceeds the spread, the larger of the two rows' standard deviations over the towns
+(sample standard deviation; 0 with one town). Smaller gaps are "within the spread".
+"""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+
+import numpy as np
 
 from lcpr_jax.errors import ConfigError
 
 PRIMARY = "LCPR"
 SCAN_CONTEXT = "Scan Context"
+UNTRAINED = "untrained"
+# Rows of LCPR's own checkpoint (row_name of "LCPR image branch" etc.).
+OWN_BRANCHES = ("image branch", "point branch", "fusion branch")
+METRICS = ("max_f1", "recall_at_100_precision", "recall@1")
+EPS = 1e-9  # means equal up to rounding count as equal ("at least")
 
 
 @dataclass(frozen=True)
 class Column:
-    """One challenge: `loop` over one sequence, or `split` with a database then a query."""
+    """One challenge over several towns: each town is `(sequence,)` for the `loop` protocol,
+    `(database, queries)` for `split`."""
 
     name: str
     protocol: str
-    sequences: tuple[str, ...]
+    towns: tuple[tuple[str, ...], ...]
 
     @property
-    def result_key(self) -> str:
-        """The set name evaluate() gives this column (the loop or the query sequence)."""
-        return self.sequences[-1]
+    def sequences(self) -> tuple[str, ...]:
+        """Every sequence of the column, town after town (database before queries)."""
+        return tuple(s for town in self.towns for s in town)
+
+    @staticmethod
+    def result_key(town: tuple[str, ...]) -> str:
+        """The set name evaluate() gives a town (the loop or the query sequence)."""
+        return town[-1]
 
 
 def parse_columns(specs) -> list[Column]:
-    """`config.benchmark.columns` ((name, protocol, sequences), ...) -> checked Columns."""
+    """`config.benchmark.columns` ((name, protocol, towns), ...) -> checked Columns. A town is
+    a tuple of sequence names; `(name, protocol, (seq, ...))` with names instead of towns is
+    one town."""
     out = []
     for spec in specs:
-        name, protocol, seqs = spec[0], spec[1], tuple(str(s) for s in spec[2])
+        name, protocol, towns = str(spec[0]), spec[1], spec[2]
+        if towns and all(isinstance(t, str) for t in towns):
+            towns = (tuple(towns),)
+        towns = tuple(tuple(str(s) for s in town) for town in towns)
         want = {"loop": 1, "split": 2}.get(protocol)
-        if want is None or len(seqs) != want:
+        bad = [t for t in towns if len(t) != want]
+        if want is None or bad or not towns:
             raise ConfigError(
-                f"benchmark column {name!r}: protocol {protocol!r} with sequences {seqs}, "
-                "expected 'loop' with one sequence or 'split' with a database and a query"
+                f"benchmark column {name!r}: protocol {protocol!r} with towns {towns}, "
+                "expected 'loop' with one sequence a town or 'split' with a database and a "
+                "query a town, and at least one town"
             )
-        out.append(Column(str(name), protocol, seqs))
+        out.append(Column(name, protocol, towns))
     return out
 
 
@@ -48,90 +75,226 @@ def row_name(method: str) -> str:
     return method
 
 
-def merge(columns: list[Column], results: dict[str, dict]) -> dict:
+def spread(values) -> float:
+    """Sample standard deviation (ddof 1) of `values`; 0 for a single value."""
+    v = np.asarray(values, np.float64)
+    return float(v.std(ddof=1)) if len(v) > 1 else 0.0
+
+
+def summarise(per_town: list[dict]) -> dict:
+    """One cell from the per-town metric dicts: mean, std, min, max of each metric, summed
+    query and revisit counts, and the per-town values under "towns"."""
+    out: dict = {"towns": per_town, "num_towns": len(per_town)}
+    for key in METRICS:
+        v = [t[key] for t in per_town]
+        out[key] = float(np.mean(v))
+        out[f"{key}_std"] = spread(v)
+        out[f"{key}_min"] = float(np.min(v))
+        out[f"{key}_max"] = float(np.max(v))
+    out["num_queries"] = int(sum(t["num_queries"] for t in per_town))
+    out["num_revisits"] = int(sum(t["num_revisits"] for t in per_town))
+    return out
+
+
+def merge(columns: list[Column], results: dict[str, list[dict]]) -> dict:
     """One benchmark dict from evaluate() results.
 
     Args:
       columns: the table columns.
-      results: {column name: results dict of the evaluate() call that scored it}.
+      results: {column name: [results dict of the evaluate() call that scored each town,
+        in the column's town order]} (one dict may serve several towns).
     Returns:
-      {"columns": [names], "methods": {row: {column: {"max_f1", "recall_at_100_precision",
-      "recall@1", "num_queries", "num_revisits"}}}}; rows in the order they first appear.
+      {"columns": [names], "towns": {column: [town sequences]}, "methods": {row: {column:
+      summarise(...)}}}; rows in the order they first appear. A row missing on some town of
+      a column has no cell there (every cell is over the same towns).
     """
     methods: dict[str, dict] = {}
     for col in columns:
-        res = results[col.name]
-        for method, per_set in res["methods"].items():
-            if col.result_key not in per_set:
-                continue
-            r = per_set[col.result_key]
-            methods.setdefault(row_name(method), {})[col.name] = {
-                "max_f1": float(r["max_f1"]),
-                "recall_at_100_precision": float(r["recall_at_100_precision"]),
-                "recall@1": float(r["recall_at"].get("1", float("nan"))),
-                "num_queries": int(r["num_queries"]),
-                "num_revisits": int(r["num_revisits"]),
-            }
-    return {"columns": [c.name for c in columns], "methods": methods}
+        per_town = results[col.name]
+        if len(per_town) != len(col.towns):
+            raise ConfigError(
+                f"benchmark column {col.name!r}: {len(per_town)} results for {len(col.towns)} towns"
+            )
+        names = list(dict.fromkeys(m for res in per_town for m in res["methods"]))
+        for method in names:
+            cells = []
+            for town, res in zip(col.towns, per_town, strict=True):
+                r = res["methods"].get(method, {}).get(Column.result_key(town))
+                if r is None:
+                    break
+                cells.append(
+                    {
+                        "sequence": Column.result_key(town),
+                        "max_f1": float(r["max_f1"]),
+                        "recall_at_100_precision": float(r["recall_at_100_precision"]),
+                        "recall@1": float(r["recall_at"].get("1", float("nan"))),
+                        "num_queries": int(r["num_queries"]),
+                        "num_revisits": int(r["num_revisits"]),
+                    }
+                )
+            else:
+                methods.setdefault(row_name(method), {})[col.name] = summarise(cells)
+    return {
+        "columns": [c.name for c in columns],
+        "towns": {c.name: [list(t) for t in c.towns] for c in columns},
+        "methods": methods,
+    }
 
 
-def shortfalls(bench: dict) -> list[str]:
-    """Where the fused descriptor is not ahead of another row (a branch, Scan Context, the
-    untrained network, a baseline or ablation run): "column: row max F1 x >= LCPR y" lines."""
+def _rivals(methods: dict) -> list[str]:
+    # "+ verification" / "+ sequence" rows post-process a search, they are not rivals.
+    return [r for r in methods if r != PRIMARY and "+ " not in r]
+
+
+def compare(bench: dict, key: str = "max_f1") -> list[dict]:
+    """LCPR against every rival row on every column: dicts {"column", "row", "ours",
+    "theirs", "gap" (theirs - ours), "spread", "verdict"}, verdict "behind" (LCPR's mean is
+    lower by more than the spread), "ahead" (higher by more) or "within"."""
     methods = bench["methods"]
     out = []
     for col in bench["columns"]:
         ours = methods.get(PRIMARY, {}).get(col)
         if ours is None:
             continue
-        # "+ verification" / "+ sequence" rows post-process a search, they are not rivals.
-        for row in (r for r in methods if r != PRIMARY and "+ " not in r):
-            other = methods.get(row, {}).get(col)
-            if other is not None and other["max_f1"] >= ours["max_f1"]:
-                out.append(
-                    f"{col}: {row} max F1 {other['max_f1']:.3f} >= LCPR {ours['max_f1']:.3f}"
-                )
+        for row in _rivals(methods):
+            other = methods[row].get(col)
+            if other is None:
+                continue
+            gap = other[key] - ours[key]
+            s = max(ours.get(f"{key}_std", 0.0), other.get(f"{key}_std", 0.0))
+            verdict = "behind" if gap > s + EPS else "ahead" if -gap > s + EPS else "within"
+            out.append(
+                {"column": col, "row": row, "ours": ours[key], "theirs": other[key],
+                 "gap": gap, "spread": s, "verdict": verdict}
+            )  # fmt: skip
     return out
 
 
+def shortfalls(bench: dict) -> list[str]:
+    """Where LCPR (fused) is behind another row by more than the spread:
+    "column: row x (LCPR y, spread s)" lines."""
+    return [
+        f"{c['column']}: {c['row']} {c['theirs']:.3f} "
+        f"(LCPR {c['ours']:.3f}, spread {c['spread']:.3f})"
+        for c in compare(bench)
+        if c["verdict"] == "behind"
+    ]
+
+
+def learned_baselines(bench: dict) -> list[str]:
+    """Rows trained on their own (not LCPR's branches, the untrained network, Scan Context
+    or post-processing rows)."""
+    skip = {*OWN_BRANCHES, UNTRAINED, SCAN_CONTEXT}
+    return [r for r in _rivals(bench["methods"]) if r not in skip]
+
+
+def targets(bench: dict) -> list[str]:
+    """Issue 15's targets on the means (not the spread rule): the fused descriptor at least
+    each of its own branches and the untrained network on every column; at least every
+    learned baseline on at least 4 of 5 columns (all but one in general)."""
+    methods = bench["methods"]
+    if PRIMARY not in methods:
+        return []
+    cols = bench["columns"]
+    ours = methods[PRIMARY]
+    own = [r for r in (*OWN_BRANCHES, UNTRAINED) if r in methods]
+    misses = [
+        f"{c} ({r} {methods[r][c]['max_f1']:.3f} > {ours[c]['max_f1']:.3f})"
+        for c in cols
+        for r in own
+        if c in ours and c in methods[r] and methods[r][c]["max_f1"] > ours[c]["max_f1"] + EPS
+    ]
+    lines = [
+        "fused mean >= each own branch and the untrained network on every column: "
+        + ("met" if not misses else "not met: " + "; ".join(misses))
+    ]
+    need = max(len(cols) - 1, 1)
+    for row in learned_baselines(bench):
+        shared = [c for c in cols if c in ours and c in methods[row]]
+        wins = [c for c in shared if ours[c]["max_f1"] + EPS >= methods[row][c]["max_f1"]]
+        verdict = "met" if len(wins) >= need else "not met"
+        lines.append(f"fused mean >= {row} on {len(wins)} of {len(shared)} columns: {verdict}")
+    return lines
+
+
+def _cell(per_col: dict, col: str, key: str) -> tuple[str, float | None]:
+    if col not in per_col:
+        return "-", None
+    c = per_col[col]
+    v = c[key]
+    if math.isnan(v):
+        return "nan", None
+    return f"{v:.3f} ± {c.get(f'{key}_std', 0.0):.3f}", v
+
+
 def markdown(bench: dict, recall_columns=(), title: str = "Synthetic cross-scene benchmark") -> str:
-    """The table: max F1 per column, plus recall at 100 % precision for `recall_columns`."""
+    """The table: mean ± std over the towns of max F1 per column, plus recall at 100 %
+    precision for `recall_columns`; a min-max table, the counts, the budget and the note."""
     heads = []
     for col in bench["columns"]:
         heads.append((col, "max_f1", col))
         if col in recall_columns:
             heads.append((col, "recall_at_100_precision", f"{col} R@100%P"))
-    lines = [f"**{title}** (max F1; R@100%P: recall at 100 % precision)", ""]
-    lines.append("| Method | " + " | ".join(h[2] for h in heads) + " |")
-    lines.append("|" + "|".join([":---"] + ["---:"] * len(heads)) + "|")
+    methods = bench["methods"]
+    lines = [
+        f"**{title}** (max F1, mean ± std over the evaluation towns of each column; "
+        "R@100%P: recall at 100 % precision)",
+        "",
+        "| Method | " + " | ".join(h[2] for h in heads) + " |",
+        "|" + "|".join([":---"] + ["---:"] * len(heads)) + "|",
+    ]
     best = {}
     for col, key, _ in heads:
-        values = [m[col][key] for m in bench["methods"].values() if col in m]
+        values = [m[col][key] for m in methods.values() if col in m and not math.isnan(m[col][key])]
         best[(col, key)] = max(values) if values else None
-    for name, per_col in bench["methods"].items():
+    for name, per_col in methods.items():
         cells = []
         for col, key, _ in heads:
-            if col not in per_col:
-                cells.append("-")
-                continue
-            v = per_col[col][key]
-            text = f"{v:.3f}"
-            cells.append(f"**{text}**" if v == best[(col, key)] and v > 0 else text)
+            text, v = _cell(per_col, col, key)
+            bold = v is not None and v == best[(col, key)] and v > 0
+            cells.append(f"**{text}**" if bold else text)
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    lines += ["", "Min - max over the towns (max F1):", ""]
+    lines.append("| Method | " + " | ".join(bench["columns"]) + " |")
+    lines.append("|" + "|".join([":---"] + ["---:"] * len(bench["columns"])) + "|")
+    for name, per_col in methods.items():
+        cells = [
+            f"{per_col[c]['max_f1_min']:.3f} - {per_col[c]['max_f1_max']:.3f}"
+            if c in per_col
+            else "-"
+            for c in bench["columns"]
+        ]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    first = methods.get(PRIMARY) or next(iter(methods.values()), {})
     counts = [
-        f"{col}: {r['num_queries']} queries, {r['num_revisits']} revisits"
-        for col, r in next(iter(bench["methods"].values()), {}).items()
+        f"{col}: {r['num_towns']} towns ({', '.join(t['sequence'] for t in r['towns'])}), "
+        f"{r['num_queries']} queries, {r['num_revisits']} revisits"
+        for col, r in first.items()
     ]
-    if counts:
-        lines += ["", "; ".join(counts) + "."]
-    short = shortfalls(bench)
     lines += [""]
-    if short:
-        lines.append("LCPR (fused) is not ahead on: " + "; ".join(short) + ".")
-    elif PRIMARY in bench["methods"]:
-        lines.append(
-            "LCPR (fused) is ahead of each single branch and Scan Context on every column."
+    if counts:
+        lines += ["; ".join(counts) + ".", ""]
+    if bench.get("budget"):
+        lines += [bench["budget"], ""]
+    comps = compare(bench)
+    behind = [c for c in comps if c["verdict"] == "behind"]
+    within = [c for c in comps if c["verdict"] == "within"]
+    rule = "(a gap larger than the larger std of the two rows)"
+    if behind:
+        lines.append(f"LCPR (fused) is behind {rule} on: " + "; ".join(shortfalls(bench)) + ".")
+    elif PRIMARY in methods:
+        lines.append(f"LCPR (fused) is behind no row on any column {rule}.")
+    if within:
+        text = "; ".join(
+            f"{c['column']}: {c['row']} ({round(c['gap'], 3) + 0.0:+.3f})" for c in within
         )
+        lines.append(f"Within the spread, no ranking (gap rival - LCPR): {text}.")
+    ahead = [c for c in comps if c["verdict"] == "ahead"]
+    if ahead:
+        text = "; ".join(f"{c['column']}: {c['row']}" for c in ahead)
+        lines.append(f"LCPR ahead by more than the spread: {text}.")
+    for line in targets(bench):
+        lines.append(f"Target: {line}.")
     if "wall_time_s" in bench:
         lines.append(f"Wall time: {bench['wall_time_s'] / 60:.1f} min ({bench.get('phases', '')}).")
     return "\n".join(lines) + "\n"

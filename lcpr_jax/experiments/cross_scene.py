@@ -39,9 +39,49 @@ def variant_config(config, config_file: str, variant: str):
 
 def _all_sequences(config, columns) -> list[str]:
     seqs = [*config.data.train_sequences, *config.data.val_sequences]
+    seqs += [s for pair in config.data.get("val_splits", ()) or () for s in pair]
     for col in columns:
         seqs += list(col.sequences)
     return list(dict.fromkeys(str(s) for s in seqs))
+
+
+def _augmentation(d) -> str:
+    if not d.augment:
+        return "no augmentation"
+    image = [
+        ("crop-resize", d.get("augment_crop", 0.0)),
+        ("colour jitter", d.augment_color_jitter),
+        ("gamma", d.get("augment_gamma", 0.0)),
+        ("hue", d.get("augment_hue", 0.0)),
+        ("blur", d.get("augment_blur", 0.0)),
+        ("noise", d.get("augment_noise", 0.0)),
+    ]
+    points = [
+        ("yaw (deg)", d.augment_yaw_deg),
+        ("translation (m)", d.augment_translation_m),
+        ("dropout", d.get("augment_point_dropout", 0.0)),
+        ("jitter (m)", d.get("augment_point_jitter", 0.0)),
+    ]
+    say = lambda xs: ", ".join(f"{k} {v:g}" for k, v in xs if v)
+    return f"image augmentation {say(image) or 'none'}; point augmentation {say(points) or 'none'}"
+
+
+def budget_text(config) -> str:
+    """The training budget every trained row shares, for the line under the table."""
+    t, d = config.train, config.data
+    steps = f"{t.max_steps} steps" if t.max_steps else f"{t.num_epochs} epochs"
+    mining = d.get("mining", "random")
+    if mining == "hard":
+        every = t.get("mining_every", 0) or "each epoch"
+        mining = f"hard negatives (refreshed every {every} steps, pool {d.hard_negative_pool})"
+    val = [*d.val_sequences, *(f"{a}->{b}" for a, b in d.get("val_splits", ()) or ())]
+    return (
+        f"Budget of every trained row: {steps}, batch {t.batch_size} tuples of "
+        f"{2 + d.num_negatives}, {t.optimizer} lr {t.learning_rate:g} ({t.schedule}), "
+        f"{t.loss} margin {t.margin:g}, {mining}; {_augmentation(d)}; training sequences "
+        f"{', '.join(d.train_sequences)}; best checkpoint by validation max F1 of the fused "
+        f"descriptor on {', '.join(val)}."
+    )
 
 
 def run_benchmark(
@@ -54,10 +94,12 @@ def run_benchmark(
 ) -> dict:
     """Generates the data, trains (unless `skip_train`), evaluates, writes the table.
 
-    Runs live in <workdir>/lcpr and <workdir>/<variant>; each evaluate() group writes
-    <workdir>/eval/<group>/. Returns the benchmark dict also written to benchmark.json.
+    Runs live in <workdir>/lcpr and <workdir>/<variant>; the loop columns are scored by
+    one evaluate() call (<workdir>/eval/loop/), each town of a split column by its own
+    (<workdir>/eval/<column number>_<town number>/). Returns the benchmark dict also written
+    to benchmark.json.
     """
-    from lcpr_jax.data.pipeline import ensure_caches
+    from lcpr_jax.data.pipeline import ensure_caches, ensure_synthetic
     from lcpr_jax.evaluation.run import evaluate
 
     start = time.perf_counter()
@@ -68,8 +110,13 @@ def run_benchmark(
     phases = {}
 
     t = time.perf_counter()
-    ensure_caches(config.data, _all_sequences(config, columns), progress=progress)
-    phases["data"] = time.perf_counter() - t
+    sequences = _all_sequences(config, columns)
+    if config.data.format == "synthetic":
+        ensure_synthetic(config.data, sequences, progress=progress)
+    phases["generation"] = time.perf_counter() - t
+    t = time.perf_counter()
+    ensure_caches(config.data, sequences, progress=progress)
+    phases["caches"] = time.perf_counter() - t
 
     t = time.perf_counter()
     run_dirs = [workdir / v for v in variants]
@@ -82,29 +129,36 @@ def run_benchmark(
     phases["train"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    results = {}
-    loop_cols = [c for c in columns if c.protocol == "loop"]
-    groups = [("loop", loop_cols)] if loop_cols else []
-    groups += [(f"split_{i}", [c]) for i, c in enumerate(columns) if c.protocol == "split"]
-    for group, cols in groups:
-        res = evaluate(
+
+    def score(protocol, seqs, out):
+        return evaluate(
             config,
             workdir / LCPR_DIR,
             checkpoint="best",
-            protocol=cols[0].protocol,
-            sequences=[s for c in cols for s in c.sequences],
+            protocol=protocol,
+            sequences=list(seqs),
             runs=[str(r) for r in run_dirs],
             progress=progress,
-            out_dir=workdir / "eval" / group,
+            out_dir=workdir / "eval" / out,
         )
-        for c in cols:
-            results[c.name] = res
+
+    results: dict[str, list] = {}
+    loop_cols = [c for c in columns if c.protocol == "loop"]
+    if loop_cols:
+        res = score("loop", [s for c in loop_cols for s in c.sequences], "loop")
+        for c in loop_cols:
+            results[c.name] = [res] * len(c.towns)
+    for i, c in enumerate(columns):
+        if c.protocol == "split":
+            results[c.name] = [score("split", town, f"{i}_{k}") for k, town in enumerate(c.towns)]
     phases["eval"] = time.perf_counter() - t
 
     bench = benchmark_table.merge(columns, results)
     bench["recall_columns"] = list(b.recall_columns)
     bench["variant"] = str(config.get("variant", ""))
+    bench["budget"] = budget_text(config)
     bench["wall_time_s"] = time.perf_counter() - start
+    bench["phases_s"] = phases
     bench["phases"] = ", ".join(f"{k} {v / 60:.1f} min" for k, v in phases.items())
     bench["table"] = benchmark_table.markdown(bench, tuple(b.recall_columns))
     workdir.mkdir(parents=True, exist_ok=True)

@@ -39,26 +39,48 @@ def _open_caches(data_config, sequences):
 
 
 def validate(model, variables, caches, config, forward=None) -> dict:
-    """Mean over `caches` of loop-closure max F1 and Recall@1 (DESIGN.md section 3, `loop`)
-    of the global descriptor, and `val_max_f1_<branch>` of each branch descriptor when
-    `forward` returns {"global": ..., branch: ...} (`_make_val_forward`)."""
+    """Mean over `caches` of max F1 and Recall@1 (DESIGN.md section 3) of the global
+    descriptor, and `val_max_f1_<branch>` of each branch descriptor when `forward` returns
+    {"global": ..., branch: ...} (`_make_val_forward`). An item of `caches` is a cache
+    (`loop` protocol on it) or a (database, queries) pair of caches (`split` protocol,
+    `data.val_splits`)."""
     from lcpr_jax.embed import embed_sequence, make_forward
-    from lcpr_jax.retrieval.metrics import loop_closure_pr
+    from lcpr_jax.retrieval.metrics import loop_closure_pr, split_pr
 
     forward = forward or make_forward(model)
-    scores: dict[str, list] = {}
-    for cache in caches:
+
+    def embed(cache):
         out = embed_sequence(
             model, variables, cache, config.data, config.eval.batch_size, False, forward=forward
         )
-        out = out if isinstance(out, dict) else {"global": out}
-        for name, desc in out.items():
-            result = loop_closure_pr(
-                desc,
-                np.asarray(cache.positions),
-                d_pos=config.eval.d_pos,
-                min_gap=config.eval.min_gap,
-            )
+        return out if isinstance(out, dict) else {"global": out}
+
+    scores: dict[str, list] = {}
+    for item in caches:
+        if isinstance(item, tuple):
+            db, queries = item
+            db_out, q_out = embed(db), embed(queries)
+            results = {
+                name: split_pr(
+                    db_out[name],
+                    np.asarray(db.positions),
+                    q_out[name],
+                    np.asarray(queries.positions),
+                    d_pos=config.eval.d_pos,
+                )  # fmt: skip
+                for name in q_out
+            }
+        else:
+            results = {
+                name: loop_closure_pr(
+                    desc,
+                    np.asarray(item.positions),
+                    d_pos=config.eval.d_pos,
+                    min_gap=config.eval.min_gap,
+                )  # fmt: skip
+                for name, desc in embed(item).items()
+            }
+        for name, result in results.items():
             key = "val_max_f1" if name == "global" else f"val_max_f1_{name}"
             scores.setdefault(key, []).append(result.max_f1)
             if name == "global":
@@ -66,6 +88,18 @@ def validate(model, variables, caches, config, forward=None) -> dict:
                     result.recall_at.get("1", float("nan"))
                 )
     return {k: float(np.mean(v)) for k, v in scores.items()}
+
+
+def _val_splits(data_config) -> list[tuple[str, str]]:
+    """`data.val_splits` as (database, queries) name pairs (ConfigError naming a bad one)."""
+    out = []
+    for pair in data_config.get("val_splits", ()) or ():
+        if len(pair) != 2:
+            raise ConfigError(
+                f"data.val_splits entry {tuple(pair)}: expected (database, queries) sequences"
+            )
+        out.append((str(pair[0]), str(pair[1])))
+    return out
 
 
 def _make_val_forward(model):
@@ -139,7 +173,8 @@ def train_and_evaluate(config, workdir: str | os.PathLike, *, train_caches=None,
       config: the resolved ConfigDict (configs/default.py).
       workdir: output folder (config.json, metrics.jsonl, checkpoints/, best/).
       train_caches, val_caches: lists of SequenceCache to use instead of
-        `data.train_sequences` / `data.val_sequences` through `ensure_caches`.
+        `data.train_sequences` / `data.val_sequences` (and `data.val_splits`) through
+        `ensure_caches`; an item of val_caches may be a (database, queries) pair.
     Returns:
       dict with `step`, `best_max_f1`, and the last logged and validation values.
     Raises:
@@ -162,6 +197,10 @@ def train_and_evaluate(config, workdir: str | os.PathLike, *, train_caches=None,
         train_caches = _open_caches(config.data, config.data.train_sequences)
     if val_caches is None:
         val_caches = _open_caches(config.data, config.data.val_sequences)
+        splits = _val_splits(config.data)
+        if splits:
+            opened = _open_caches(config.data, [s for pair in splits for s in pair])
+            val_caches = [*val_caches, *zip(opened[::2], opened[1::2], strict=True)]
     batches = TupleBatches(
         train_caches,
         config.data,
@@ -182,7 +221,8 @@ def train_and_evaluate(config, workdir: str | os.PathLike, *, train_caches=None,
 
     schedule = make_schedule(t, total_steps)
     model = build_model(config.model)
-    for cache in [*train_caches, *val_caches]:  # a camera model on LiDAR-only data: one sentence
+    flat_val = [c for item in val_caches for c in (item if isinstance(item, tuple) else (item,))]
+    for cache in [*train_caches, *flat_val]:  # a camera model on LiDAR-only data: one sentence
         if cache.lidar_only:
             check_lidar_only(model, cache.name, config.model.get("name", "lcpr"))
     init_key, step_key = jax.random.split(jax.random.PRNGKey(int(config.seed)))

@@ -9,7 +9,7 @@ import pytest
 
 from lcpr_jax.data.cache import write_sequence_cache
 from lcpr_jax.data.preprocess import model_inputs
-from lcpr_jax.data.tuples import TupleBatches, mine_tuples
+from lcpr_jax.data.tuples import TupleBatches, mine_tuples, sequence_world_groups
 from lcpr_jax.errors import DataError
 from tests.conftest import REPO_ROOT
 from tests.data.fixtures import get_config
@@ -91,6 +91,25 @@ def test_sequences_are_mined_apart_unless_sharing_a_frame():
         ((p >= 30) != (q >= 30)).all()
         for q, p in zip(shared.queries, shared.positives, strict=True)
     )
+
+
+def test_frame_groups_share_a_frame_for_listed_sequences_only(tmp_path):
+    """Two passes of one town listed in data.frame_groups are mined across; a third sequence
+    at the same coordinates (another town) stays apart."""
+    pos, t = two_pass_route()
+    seqs = [("03", pos[:30], t[:30]), ("04", pos[30:], t[30:]), ("05", pos[:30], t[:30])]
+    caches = [make_cache(tmp_path / n, p, tt, seed=k) for k, (n, p, tt) in enumerate(seqs)]
+    d = data_config(frame_groups=(("03", "04"),), neighbour_positives=False)
+    tb = TupleBatches(caches, d, batch_size=4, seed=0)
+    assert sequence_world_groups(["03", "04", "05"], d) == [0, 0, 2]
+    np.testing.assert_array_equal(np.unique(tb.frame_groups), [0, 2])
+    # Only the two grouped passes have revisits (each other); sequence 05 has none.
+    assert len(tb.index.queries) == 60 and tb.index.queries.max() < 60
+    for q, p in zip(tb.index.queries, tb.index.positives, strict=True):
+        assert ((p >= 30) != (q >= 30)).all() and (p < 60).all()
+    with pytest.raises(DataError, match="not consecutive"):
+        sequence_world_groups(["03", "05", "04"], d)
+    assert sequence_world_groups(["03", "04"], data_config(shared_world_frame=True)) == [0, 0]
 
 
 @pytest.fixture
