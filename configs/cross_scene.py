@@ -20,9 +20,11 @@ import ml_collections
 from configs import default
 
 # Frames per sequence: (training, validation, evaluation, validation/evaluation waterway).
-# A town loop is 1.5 m a frame long, so fewer frames give a smaller town; the canal loop is
-# at least 400 m, so fewer than ~160 frames leave no frame within d_pos of another pass.
-_FRAMES = {"": (300, 160, 200, 240), "paper": (300, 160, 200, 240), "tiny": (60, 40, 40, 160)}
+# A town loop is 1.5 m a frame long, so fewer frames give a smaller town (100 frames: ~50
+# revisits, 22 on the reverse preset); the canal loop is at least 400 m, so 120 frames are
+# ~7 m apart and still ~50 of them lie within d_pos of the other pass. Fewer frames than the
+# earlier benchmark (400 a town): the 2-core CPU generates ~2 frames a second.
+_FRAMES = {"": (300, 100, 100, 120), "paper": (300, 100, 100, 120), "tiny": (60, 40, 40, 160)}
 # Evaluation towns per column (at least 3 give a spread); tiny: a smoke run.
 _TOWNS = {"": 3, "paper": 3, "tiny": 2}
 
@@ -111,11 +113,12 @@ def get_config(variant: str = ""):
     b.runs_variants = ()
     config.benchmark = b
     if size == "":
-        # The training budget of every trained row (stated under the table).
-        config.train.max_steps = 400
-        config.train.eval_every = 100
-        config.train.checkpoint_every = 100
-        config.train.mining_every = 100
+        # The training budget of every trained row (stated under the table): ~20 minutes
+        # on the shared 2-core CPU (steps 2-6 s, each refresh embeds the 2100 training frames).
+        config.train.max_steps = 150
+        config.train.eval_every = 50
+        config.train.checkpoint_every = 50
+        config.train.mining_every = 50
     if size == "tiny":
         config.data.d_neg = 25.0  # tiny towns are ~50 m across
         config.eval.batch_size = 8

@@ -72,8 +72,9 @@ def budget_text(config) -> str:
     steps = f"{t.max_steps} steps" if t.max_steps else f"{t.num_epochs} epochs"
     mining = d.get("mining", "random")
     if mining == "hard":
-        every = t.get("mining_every", 0) or "each epoch"
-        mining = f"hard negatives (refreshed every {every} steps, pool {d.hard_negative_pool})"
+        every = t.get("mining_every", 0)
+        every = f"every {every} steps" if every else "each epoch"
+        mining = f"hard negatives (refreshed {every}, pool {d.hard_negative_pool})"
     val = [*d.val_sequences, *(f"{a}->{b}" for a, b in d.get("val_splits", ()) or ())]
     return (
         f"Budget of every trained row: {steps}, batch {t.batch_size} tuples of "
@@ -82,6 +83,16 @@ def budget_text(config) -> str:
         f"{', '.join(d.train_sequences)}; best checkpoint by validation max F1 of the fused "
         f"descriptor on {', '.join(val)}."
     )
+
+
+def _compilation_cache(workdir: Path) -> None:
+    """Compiled programs persist in <workdir>/jax_cache (unless JAX_COMPILATION_CACHE_DIR
+    says elsewhere): each evaluate() call (one a split town) and each row build the same
+    forward passes again, which on a loaded CPU costs minutes a compile."""
+    import jax
+
+    if not os.environ.get("JAX_COMPILATION_CACHE_DIR") and not jax.config.jax_compilation_cache_dir:
+        jax.config.update("jax_compilation_cache_dir", str(workdir / "jax_cache"))
 
 
 def run_benchmark(
@@ -104,6 +115,7 @@ def run_benchmark(
 
     start = time.perf_counter()
     workdir = Path(workdir).absolute()
+    _compilation_cache(workdir)
     b = config.benchmark
     columns = benchmark_table.parse_columns(b.columns)
     variants = list(b.runs_variants if runs_variants is None else runs_variants)
