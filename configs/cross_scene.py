@@ -114,8 +114,9 @@ def get_config(variant: str = ""):
     config.benchmark = b
     if size == "":
         # The training budget of every trained row (stated under the table): ~20 minutes
-        # on the shared 2-core CPU (steps 2-6 s, each refresh embeds the 2100 training frames).
-        config.train.max_steps = 150
+        # on the shared 2-core CPU at load ~18 (steps 5-10 s; each hard-negative refresh
+        # embeds the 2100 training frames).
+        config.train.max_steps = 100
         config.train.eval_every = 50
         config.train.checkpoint_every = 50
         config.train.mining_every = 50
