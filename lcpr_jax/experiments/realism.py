@@ -21,10 +21,13 @@ Tolerances (`TOLERANCES`, applied as |synthetic - real| <= tolerance):
   3 % of the points would pass any world at +-0.1, so small bins get a relative bound.
 - height percentiles: +-0.2 m: the real 50th percentile moves 0.36 m between frames of
   the same drive (how much of a scan is wall, car and tree), the 5th by 0.19 m.
-- Scan Context distances: +-25 % of the real mean of the band. These are the statistic
+- Scan Context distances: +-25 % of the real mean of the band, over pairs of one pass
+  (at most SAME_PASS_FRAMES frames apart) where the band has any: the real pairs are
+  frames 1, 5 and 15 apart on one drive. These are the statistic
   a descriptor sees; the real bands' own pairs differ by about 15 % (0.86 m and 0.52 m
   pairs), and 25 % leaves room for the synthetic town being another town.
-- image statistics: +-25 % (luminance, contrast) and +-35 % (edge density,
+- image statistics (the synthetic ones averaged over the images of the same frames as
+  the scans): +-25 % (luminance, contrast) and +-35 % (edge density,
   colourfulness) of the one real KITTI image: one image of one street at one exposure is
   all the real sample has, so the bound is that of a camera's exposure and scene changes
   (KITTI's auto exposure moves mean luminance by about 20 % between streets).
@@ -50,6 +53,9 @@ GROUND_Z = -1.4  # points below this count as ground (the LiDAR sits 1.73 m up)
 PAIR_BANDS = {"0.5-1 m": (0.45, 1.0), "3-5 m": (3.0, 5.0), "12-14 m": (12.0, 14.0)}
 FAR_PAIRS = 50.0
 PAIRS_PER_BAND = 8
+# Pairs of one pass: at most this many frames apart (the real bands' pairs are 1, 5 and 15
+# frames apart on KITTI 00's one drive).
+SAME_PASS_FRAMES = 30
 IMAGE_SIZE = (188, 620)  # images are compared at the synthetic world's size (H, W)
 EDGE_THRESHOLD = 40.0  # Sobel magnitude (0-255 grey) that counts as an edge
 
@@ -67,17 +73,18 @@ def _find_poses(folder: Path) -> Path | None:
     return None
 
 
-def _find_image(folder: Path, real: bool) -> Path | None:
+def _find_images(folder: Path, real: bool, frames) -> list[Path]:
+    """The synthetic images of `frames` (those written); the real sample's one image."""
     if not real:
-        images = sorted((folder / "image_2").glob("*.png"))
-        return images[0] if images else None
+        paths = [folder / "image_2" / f"{f:06d}.png" for f in frames]
+        return [p for p in paths if p.is_file()]
     for candidate in (
         folder / "image_2" / "000000.png",
         folder.parent / "object" / "training" / "image_2" / "000000.png",
     ):
         if candidate.is_file():
-            return candidate
-    return None
+            return [candidate]
+    return []
 
 
 class Sequence:
@@ -137,6 +144,11 @@ def _pairs(positions: np.ndarray, frames: list[int], lo: float, hi: float) -> li
     pos = positions[frames]
     dist = np.linalg.norm(pos[:, None] - pos[None], axis=-1)
     i, j = np.nonzero(np.triu((dist >= lo) & (dist < hi), k=1))
+    # Pairs of one pass when the band has any (a revisit on another pass, with other
+    # traffic and light, is not what the real bands measure).
+    near = frames[j] - frames[i] <= SAME_PASS_FRAMES
+    if near.any() and hi < FAR_PAIRS:
+        i, j = i[near], j[near]
     if not len(i):
         return []
     # Prefer the pair closest in time for each first frame (same pass, same light).
@@ -216,10 +228,11 @@ def statistics(folder, real: bool, frames: int) -> tuple[dict[str, float], dict]
     per_scan = [scan_statistics(seq.scan(f)) for f in chosen]
     stats = {k: float(np.mean([s[k] for s in per_scan])) for k in per_scan[0]}
     stats.update(pair_statistics(seq))
-    image_path = _find_image(seq.folder, real)
-    rgb = _read_rgb(image_path) if image_path is not None else None
-    if rgb is not None:
-        stats.update(image_statistics(rgb))
+    images = [_read_rgb(p) for p in _find_images(seq.folder, real, chosen)]
+    rgb = images[0] if images else None
+    if images:
+        per_image = [image_statistics(image) for image in images]
+        stats.update({k: float(np.mean([s[k] for s in per_image])) for k in per_image[0]})
     return stats, {"scan": seq.scan(chosen[0]), "image": rgb, "name": str(seq.folder)}
 
 

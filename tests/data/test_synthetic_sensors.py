@@ -74,7 +74,7 @@ def test_camera_looks_differ_between_passes_and_corners_are_darker():
 
 def test_ground_has_hills_camber_and_curbs():
     assert street_profile(np.array([0.0]))[0] == 0.0
-    gutter, sidewalk = street_profile(np.array([8.2, 9.0]))
+    gutter, sidewalk = street_profile(np.array([8.2, 9.0]), kerb=8.5)
     # The curb (15 cm) less the last 0.3 m of camber below it.
     assert gutter < 0 and sidewalk - gutter == pytest.approx(CURB_HEIGHT - 0.006, abs=0.002)
     route = plan_route("urban-loop", 4, 400)
@@ -91,9 +91,10 @@ def test_ground_has_hills_camber_and_curbs():
 def test_revisits_wander_in_the_lane_and_change_speed():
     route = plan_route("urban-loop", 6, 400)
     first, second = route.lateral[route.pass_index == 0], route.lateral[route.pass_index == 1]
-    for lateral in (first, second):
+    # The second pass may also change lane (one lane width toward the street centre).
+    for lateral, most in ((first, MAX_DRIFT), (second, MAX_DRIFT + 3.0)):
         drift = lateral - 1.75
-        assert np.abs(drift).max() <= MAX_DRIFT + 1e-9 and drift.std() > 0.2
+        assert np.abs(drift).max() <= most + 1e-9 and drift.std() > 0.2
     steps = [
         np.median(np.linalg.norm(np.diff(route.positions[route.pass_index == k], axis=0), axis=1))
         for k in (0, 1)

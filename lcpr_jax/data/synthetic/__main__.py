@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from lcpr_jax.data.synthetic.layout import LAYOUTS
 from lcpr_jax.data.synthetic.presets import PRESET_GROUPS, PRESETS
 from lcpr_jax.errors import LcprError
 
@@ -55,6 +56,13 @@ def main(argv=None) -> int:
         metavar="HxW",
         help="camera image size, height x width (188x620: half KITTI's 375x1242)",
     )
+    parser.add_argument(
+        "--layout",
+        default=None,
+        choices=sorted(LAYOUTS),
+        help="town layout: residential (two-lane streets, KITTI 00-like; the default of "
+        "urban presets), arterial (four lanes), suburban (front gardens, open fields)",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
 
@@ -87,6 +95,7 @@ def main(argv=None) -> int:
                 beams=args.beams,
                 azimuth_steps=args.azimuth_steps,
                 sensor=args.sensor,
+                layout=args.layout,
                 image_size=image_size,
                 progress=not args.no_progress,
             )

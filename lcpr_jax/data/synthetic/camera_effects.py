@@ -30,6 +30,20 @@ def pass_look(seed: int, pass_number: int) -> Look:
 
 
 SATURATION, CONTRAST, MID = 1.45, 1.7, 0.45
+# Auto exposure: the gain brings the metered mean light (the lower two thirds of the image
+# weigh twice) toward METER_TARGET, partly (AE_STRENGTH) and within the sensor's gain range;
+# a night street stays dark at the top gain.
+METER_TARGET, AE_STRENGTH, AE_GAIN = 0.37, 0.8, (0.5, 3.0)
+
+
+def auto_gain(img: np.ndarray) -> float:
+    """Auto-exposure gain for linear light `img` [H, W, 3]."""
+    h = img.shape[0]
+    sample = img[::4, ::4].mean(axis=2)
+    weight = np.where(np.arange(sample.shape[0]) * 4 >= h // 3, 2.0, 1.0)[:, None]
+    meter = float((sample * weight).sum() / (weight.sum() * sample.shape[1]))
+    gain = (METER_TARGET / max(meter, 1e-4)) ** AE_STRENGTH
+    return float(np.clip(gain, *AE_GAIN))
 
 
 @functools.lru_cache(maxsize=4)
@@ -52,7 +66,8 @@ def develop(
 
     h, w = image_size
     img = colour.reshape(h, w, 3).astype(np.float32)
-    gain = look.exposure * float(np.exp(rng.normal(0.0, 0.05)))  # per-frame exposure jitter
+    # The pass's exposure bias on top of the auto exposure, with a per-frame jitter.
+    gain = look.exposure * auto_gain(img) * float(np.exp(rng.normal(0.0, 0.05)))
     # Exposure, white balance, then a tone curve with more saturation and contrast than the
     # flat shading (KITTI's colour camera), as one affine colour transform.
     grey = np.full((3, 3), 1.0 / 3.0)

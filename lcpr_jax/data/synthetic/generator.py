@@ -13,6 +13,7 @@ import numpy as np
 from lcpr_jax.data.synthetic import routes, writer
 from lcpr_jax.data.synthetic.calib import LIDAR_HEIGHT, cam2_in_velo
 from lcpr_jax.data.synthetic.camera_effects import pass_look
+from lcpr_jax.data.synthetic.layout import get_layout
 from lcpr_jax.data.synthetic.lidar import SWEEP_SECONDS
 from lcpr_jax.data.synthetic.presets import CONDITIONS, get_preset
 from lcpr_jax.data.synthetic.scene import build_world
@@ -27,11 +28,16 @@ MARKER = "synthetic.json"
 MIN_CANAL_LOOP = 400.0  # metres
 
 
-def plan_route(preset_name: str, seed: int, num_frames: int, route_file=None) -> routes.Route:
-    """Where each frame is taken, without rendering anything (cheap; used by tests too)."""
+def plan_route(
+    preset_name: str, seed: int, num_frames: int, route_file=None, layout: str | None = None
+) -> routes.Route:
+    """Where each frame is taken, without rendering anything (cheap; used by tests too).
+    `layout` (a name in layout.LAYOUTS) overrides the preset's town layout."""
     preset = get_preset(preset_name)
+    town = get_layout(layout or preset.layout)
     # Canals stay level (water); towns get hills.
-    hills = Terrain(seed, amplitude=0.0 if preset.world == "waterway" else 2.2)
+    amplitude = 0.0 if preset.world == "waterway" else 2.2
+    hills = Terrain(seed, amplitude=amplitude, kerb=town.street.kerb)
     if route_file is not None:
         route = routes.route_from_poses(routes.read_kitti_poses(route_file), num_frames)
         route.terrain = hills
@@ -42,8 +48,16 @@ def plan_route(preset_name: str, seed: int, num_frames: int, route_file=None) ->
         # Short sequences get sparser frames rather than a pond too small for a canal.
         centre = routes.canal_loop(seed, max(length, MIN_CANAL_LOOP))
     else:
-        centre = routes.grid_loop(seed, length)
-    route = routes.drive(centre, preset.passes, num_frames, seed=seed)
+        centre = routes.grid_loop(seed, length, town.gaps)
+    route = routes.drive(
+        centre,
+        preset.passes,
+        num_frames,
+        seed=seed,
+        lane_width=town.street.lane_width,
+        # Parked cars and the rig are 1.8 m wide: keep 0.3 m between them.
+        max_lateral=None if preset.world == "waterway" else town.street.parking - 2.1,
+    )
     route.terrain = hills
     return route
 
@@ -58,7 +72,8 @@ def lidar_poses(route: routes.Route) -> np.ndarray:
         lateral = route.lateral if route.lateral is not None else np.zeros(n)
         rng = np.random.default_rng([route.terrain.seed, 707])
         pitch, roll = tilt(route.terrain, route.positions, route.yaw, lateral, rng)
-        ground = route.terrain.height(route.positions) + street_profile(np.abs(lateral))
+        ground = route.terrain.height(route.positions)
+        ground = ground + street_profile(np.abs(lateral), route.terrain.kerb)
     cy, sy = np.cos(route.yaw), np.sin(route.yaw)
     cp, sp = np.cos(pitch), np.sin(pitch)
     cr, sr = np.cos(roll), np.sin(roll)
@@ -120,6 +135,7 @@ def generate(
     azimuth_steps: int | None = None,
     image_size=IMAGE_SIZE,
     sensor: str = "real",
+    layout: str | None = None,
     progress: bool = True,
     contact_sheet: bool = True,
     workers: int | None = None,
@@ -138,6 +154,8 @@ def generate(
     `sensor` "real" (default) scans and images as a real HDL-64E and colour camera give
     them (lidar.py, camera_effects.py); "ideal" keeps the exact geometry of an even-beam,
     instant LiDAR and a clean camera (`azimuth_steps` default: 2083 real, 1024 ideal).
+    `layout` (a name in layout.LAYOUTS: residential, arterial, suburban) overrides the
+    preset's town layout.
     `workers` frames render at a time (threads; default: up to 4, one a core); the bytes
     do not depend on it. Returns the sequence folder.
     """
@@ -150,6 +168,8 @@ def generate(
         raise ConfigError(f"synthetic sequence {sequence!r}: expected a folder name such as '00'")
     sequence, seed, num_frames = str(sequence), int(seed), int(num_frames)
     lidar = LidarSpec.for_sensor(sensor, beams, azimuth_steps)  # also checks the sensor
+    town = layout or spec.layout
+    get_layout(town)  # checks the name
     args = dict(
         preset=preset,
         seed=seed,
@@ -158,14 +178,15 @@ def generate(
         beams=beams,
         azimuth_steps=lidar.azimuth_steps,
         image_size=list(image_size),
+        layout=town,
         route_file=None if route_file is None else os.path.basename(route_file),
     )
     paths = writer.sequence_paths(root, sequence)
     _check_folder(paths)
     directions = lidar.directions()  # also checks the beam count
     camera = Camera(image_size)
-    route = plan_route(preset, seed, num_frames, route_file)
-    world = build_world(spec.world, seed, route, grid=route_file is None)
+    route = plan_route(preset, seed, num_frames, route_file, town)
+    world = build_world(spec.world, seed, route, grid=route_file is None, layout=town)
     _prepare_folder(paths, args)
     writer.write_calib(paths["calib"], image_size)
 
@@ -190,7 +211,8 @@ def generate(
             rng = np.random.default_rng([seed, 505, int(i)])  # per frame: order-independent
             sweep = (motion[i, :3], motion[i, 3]) if real else None
             rain = condition.rain if real else 0.0
-            points = scan(scene, world, velo[i], lidar, directions, rng, sweep, rain)
+            fog = condition.fog if real else 0.0
+            points = scan(scene, world, velo[i], lidar, directions, rng, sweep, rain, fog)
             writer.write_scan(paths["velodyne"] / f"{i:06d}.bin", points)
             image = camera.render(scene, world, condition, cam[i], rng, look)
             writer.write_image(paths["image_2"] / f"{i:06d}.png", image)

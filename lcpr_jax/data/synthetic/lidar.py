@@ -29,6 +29,7 @@ REFLECTANCE[
 PAINT_REFLECTANCE = 0.7
 FOLIAGE_PASS = 0.4  # chance a ray goes on through a tree crown or hedge
 WINDOW_PASS = 0.6  # chance a ray goes through a window pane into the room behind
+WINDOW_RECESS = 0.15  # metres the panes sit behind the facade
 EDGE_MIX = 0.35  # chance of a mixed return where neighbouring ranges jump by over 1 m
 
 
@@ -90,13 +91,21 @@ def _rotate_z(vectors, angle):
     return out
 
 
-def real_scan(scene, world, pose, spec, directions, rng, motion=None, rain=0.0) -> np.ndarray:
+FOG_VISIBILITY = 60.0  # metres of the densest fog (fog = 1): extinction 3 / visibility
+FOG_BACKSCATTER = 0.01  # fraction of rays that return from the fog itself at full fog
+
+
+def real_scan(
+    scene, world, pose, spec, directions, rng, motion=None, rain=0.0, fog=0.0
+) -> np.ndarray:
     """One sweep as the real sensor gives it: float32 [M, 4] x, y, z, intensity.
 
     `directions` [beams * steps, 3] ring by ring (LidarSpec.directions); `motion`:
     (translation [3] in metres, yaw in radians) of the sensor over the sweep in its own
     frame at mid-sweep, or None for a standing sensor. `rain` (0-1): a wet road returns
-    less, more random drop, and droplets return close to the sensor.
+    less, more random drop, and droplets return close to the sensor. `fog` (0-1): the
+    return power falls with the two-way extinction of fog (FOG_VISIBILITY), so far returns
+    vanish, and some rays return from the fog itself a few metres out.
     """
     from lcpr_jax.data.synthetic.sensors import rotate
 
@@ -128,6 +137,10 @@ def real_scan(scene, world, pose, spec, directions, rng, motion=None, rain=0.0) 
     # Through a pane: the room behind returns 1-6 m deeper (or nothing, see the drop below).
     room = window & (u[0] < WINDOW_PASS)
     t[room] += 1.0 + 5.0 * u[2, room]
+    # The panes that return sit in a recess (the window's reveal) behind the facade plane.
+    t[window & ~room] += (
+        WINDOW_RECESS / np.maximum(np.abs(dot3(normals, world_dirs)), 0.3)[window & ~room]
+    )
     through = ((mat == m.FOLIAGE) & (u[0] < FOLIAGE_PASS)) | ((mat == m.CAR_GLASS) & (u[0] < 0.5))
     idx = np.flatnonzero(through)
     if len(idx):
@@ -164,12 +177,23 @@ def real_scan(scene, world, pose, spec, directions, rng, motion=None, rain=0.0) 
     intensity = refl * (0.75 + 0.25 * cos) * np.exp(0.3 * noise[1])
     # Drop: the return's power falls with range squared and with dark, grazing surfaces.
     power = intensity * cos / np.maximum(r / 20.0, 0.3) ** 2
+    if fog:
+        extinction = np.float32(3.0 * fog / FOG_VISIBILITY)
+        fade = np.exp(-2.0 * extinction * np.where(np.isfinite(r), r, 0.0))
+        power, intensity = power * fade, intensity * fade
     p_drop = spec.dropout + 0.06 * rain + 0.6 * np.exp(-power / 0.015) + 0.5 * (cos < 0.06)
+    if fog:  # what the fog swallows does not come back
+        p_drop = np.maximum(p_drop, 1.0 - fade)
     if rain:  # droplets: a return 1.6-6 m out, weak, on a few rays
         drops = u[1] > 1.0 - 0.004 * rain
         r = np.where(drops, 1.6 + 4.4 * u[2], r)
         intensity = np.where(drops, 0.02 + 0.08 * u[3], intensity)
         hit, mat, p_drop = hit | drops, np.where(drops, m.WALL, mat), np.where(drops, 0.0, p_drop)
+    if fog:  # backscatter: a weak return 2-12 m out
+        back = u[1] < FOG_BACKSCATTER * fog
+        r = np.where(back, 2.0 + 10.0 * u[2] ** 2, r)
+        intensity = np.where(back, 0.01 + 0.04 * u[3], intensity)
+        hit, mat, p_drop = hit | back, np.where(back, m.WALL, mat), np.where(back, 0.0, p_drop)
     keep = hit & np.isfinite(r) & (mat != m.WATER) & (mat != 255) & (u[3] >= p_drop)
     keep &= ~ego_blocked(directions)
     keep &= (r >= spec.min_range) & (r <= spec.max_range)

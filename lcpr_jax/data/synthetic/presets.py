@@ -26,6 +26,9 @@ class Condition:
     foliage: float
     visibility: float = 350.0  # metres for 63 % haze (fog and rain: less)
     rain: float = 0.0  # 0-1: wet, dim road for the LiDAR, droplets, streaks in the image
+    snow: float = 0.0  # 0-1: snow banks along the kerbs (winter)
+    lights: float = 0.0  # 0-1: street lights and the car's headlights (dusk, night)
+    fog: float = 0.0  # 0-1: the LiDAR loses far returns and sees fog close by
 
 
 CONDITIONS = {
@@ -39,10 +42,28 @@ CONDITIONS = {
         "autumn", 200, 40, (1.0, 1.0, 1.0), 0.25, 0.72, (0.55, 0.58, 0.62), (0.75, 0.76, 0.78), 0.7
     ),
     "winter-morning": Condition(
-        "winter", 120, 11, (1.0, 0.9, 0.8), 0.8, 0.5, (0.45, 0.6, 0.85), (0.85, 0.87, 0.92), 0.25
+        "winter",
+        120,
+        11,
+        (1.0, 0.9, 0.8),
+        0.8,
+        0.5,
+        (0.45, 0.6, 0.85),
+        (0.85, 0.87, 0.92),
+        0.25,
+        snow=1.0,
     ),
     "winter-overcast": Condition(
-        "winter", 180, 25, (1.0, 1.0, 1.0), 0.2, 0.78, (0.62, 0.64, 0.68), (0.8, 0.81, 0.84), 0.25
+        "winter",
+        180,
+        25,
+        (1.0, 1.0, 1.0),
+        0.2,
+        0.78,
+        (0.62, 0.64, 0.68),
+        (0.8, 0.81, 0.84),
+        0.25,
+        snow=0.8,
     ),
     # Dusk in the rain: low grey light, 140 m visibility, a wet road.
     "dusk-rain": Condition(
@@ -57,6 +78,49 @@ CONDITIONS = {
         0.7,
         visibility=140.0,
         rain=1.0,
+        lights=0.5,
+    ),
+    # Night: no sun, a dark sky with the town's glow at the horizon, street lights and
+    # headlights (the camera's auto exposure runs at its top gain).
+    "night": Condition(
+        "summer",
+        0,
+        -20,
+        (1.0, 1.0, 1.0),
+        0.0,
+        0.025,
+        (0.005, 0.007, 0.02),
+        (0.05, 0.045, 0.05),
+        0.95,
+        visibility=250.0,
+        lights=1.0,
+    ),
+    # Dusk: the sun just set, lights coming on.
+    "dusk": Condition(
+        "summer",
+        280,
+        1,
+        (1.0, 0.6, 0.4),
+        0.15,
+        0.16,
+        (0.12, 0.14, 0.3),
+        (0.7, 0.45, 0.35),
+        0.95,
+        lights=0.6,
+    ),
+    # Fog: 60 m visibility, grey flat light; the LiDAR's far returns fade.
+    "fog": Condition(
+        "autumn",
+        200,
+        30,
+        (1.0, 1.0, 1.0),
+        0.08,
+        0.7,
+        (0.7, 0.71, 0.72),
+        (0.74, 0.75, 0.76),
+        0.7,
+        visibility=60.0,
+        fog=1.0,
     ),
 }
 
@@ -76,9 +140,13 @@ class Pass:
 class Preset:
     world: str  # urban | waterway
     passes: tuple
+    layout: str = "residential"  # towns: a name in layout.LAYOUTS
 
 
-INNER_LANE, OUTER_LANE = 1.75, 5.25  # lane centres of a four-lane street, metres
+# Lane centres, metres right of the street centre: the right lane of the default two-lane
+# street, and the lane 3.5 m to its left (the other lane, as when overtaking; on the
+# four-lane arterial layout it is the inner lane and INNER_LANE + 3.5 the outer one).
+INNER_LANE, OTHER_LANE = 1.75, -1.75
 PRESETS = {
     # A loop driven twice the same way: evening light and re-parked cars on the second pass.
     "urban-loop": Preset(
@@ -90,15 +158,39 @@ PRESETS = {
         "urban",
         (Pass(INNER_LANE, False, "summer-noon", 0), Pass(INNER_LANE, True, "autumn-overcast", 1)),
     ),
-    # The second pass in the outer lane, 3.5 m to the side.
+    # The second pass 3.5 m to the side, in the other lane, the same direction.
     "urban-offset": Preset(
         "urban",
-        (Pass(INNER_LANE, False, "summer-noon", 0), Pass(OUTER_LANE, False, "summer-evening", 1)),
+        (Pass(INNER_LANE, False, "summer-noon", 0), Pass(OTHER_LANE, False, "summer-evening", 1)),
     ),
     # The loop again in the rain at dusk: haze, a wet road, droplets and streaks.
     "urban-rain": Preset(
         "urban",
         (Pass(INNER_LANE, False, "summer-noon", 0), Pass(INNER_LANE, False, "dusk-rain", 1)),
+    ),
+    # The loop again at night (headlights, street lights) and in fog.
+    "urban-night": Preset(
+        "urban",
+        (Pass(INNER_LANE, False, "summer-noon", 0), Pass(INNER_LANE, False, "night", 1)),
+    ),
+    "urban-dusk": Preset(
+        "urban",
+        (Pass(INNER_LANE, False, "summer-noon", 0), Pass(INNER_LANE, False, "dusk", 1)),
+    ),
+    "urban-fog": Preset(
+        "urban",
+        (Pass(INNER_LANE, False, "summer-noon", 0), Pass(INNER_LANE, False, "fog", 1)),
+    ),
+    # Other town layouts (layout.py), the loop driven twice.
+    "suburban-loop": Preset(
+        "urban",
+        (Pass(INNER_LANE, False, "summer-noon", 0), Pass(INNER_LANE, False, "summer-evening", 1)),
+        layout="suburban",
+    ),
+    "arterial-loop": Preset(
+        "urban",
+        (Pass(INNER_LANE, False, "summer-noon", 0), Pass(INNER_LANE, False, "summer-evening", 1)),
+        layout="arterial",
     ),
     # Two sessions of the same town (same seed): summer and winter, each a loop driven twice.
     "seasons-summer": Preset(

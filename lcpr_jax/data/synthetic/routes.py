@@ -58,12 +58,14 @@ class Route:
     terrain: object = None  # terrain.Terrain the route runs over (None: flat ground)
 
 
-def street_grid(seed: int, num: int = 40):
-    """Street centre coordinates along x and along y [2 * num + 1], street 0 at 0 m."""
+def street_grid(seed: int, gaps=(32.0, 85.0), num: int = 40):
+    """Street centre coordinates along x and along y [2 * num + 1], street 0 at 0 m,
+    `gaps` (lo, hi) metres apart."""
     out = []
     for axis in range(2):
-        gaps = np.random.default_rng([seed, 101, axis]).uniform(32.0, 85.0, size=(2, num))
-        out.append(np.concatenate([-np.cumsum(gaps[0])[::-1], [0.0], np.cumsum(gaps[1])]))
+        rng = np.random.default_rng([seed, 101, axis])
+        gaps_ = rng.uniform(0.0, 1.0, size=(2, num)) * (gaps[1] - gaps[0]) + gaps[0]
+        out.append(np.concatenate([-np.cumsum(gaps_[0])[::-1], [0.0], np.cumsum(gaps_[1])]))
     return out[0], out[1]
 
 
@@ -82,10 +84,10 @@ def _rounded_rectangle(x0, y0, x1, y1, r, arc_points=10):
     return np.array(pts)
 
 
-def grid_loop(seed: int, length: float) -> Polyline:
+def grid_loop(seed: int, length: float, gaps=(32.0, 85.0)) -> Polyline:
     """A loop around blocks of the seed's street grid whose length is closest to `length`
     (blocks near the origin, so short loops can use the smallest block there)."""
-    xs, ys = street_grid(seed)
+    xs, ys = street_grid(seed, gaps)
     ix0, iy0 = int(np.argmin(np.abs(xs))), int(np.argmin(np.abs(ys)))
     best = None
     for i in range(ix0 - 3, ix0 + 4):
@@ -127,19 +129,66 @@ def _wander(rng, s, amplitude):
     return amplitude * waves
 
 
-def drive(centreline: Polyline, passes, num_frames: int, seed: int | None = None) -> Route:
+CORNER_SLOWDOWN = 9.0  # metres: a turn of this radius is driven at half speed
+LANE_CHANGES_PER_METRE = 1.0 / 300.0  # later passes: one lane change (and back) in 300 m
+
+
+def corner_speed(centreline: Polyline, s) -> np.ndarray:
+    """Speed factor [n] in (0, 1] at arc lengths `s` [n]: drivers slow for turns (1 / (1 +
+    CORNER_SLOWDOWN * curvature)), braking and speeding up over about 12 m either side."""
+    window = np.linspace(-12.0, 12.0, 9)
+    probe = np.asarray(s, np.float64)[:, None] + window[None]
+    _, ahead = centreline.at((probe + 2.0).ravel())
+    _, behind = centreline.at((probe - 2.0).ravel())
+    turn = (
+        np.abs(
+            np.arctan2(
+                behind[:, 0] * ahead[:, 1] - behind[:, 1] * ahead[:, 0],
+                np.sum(behind * ahead, axis=1),
+            )
+        )
+        / 4.0
+    )
+    curvature = turn.reshape(probe.shape).max(axis=1)
+    return 1.0 / (1.0 + CORNER_SLOWDOWN * curvature)
+
+
+def _lane_changes(rng, travelled, width) -> np.ndarray:
+    """Offsets [n] of a few overtakes: `width` metres over for 30-80 m, 20 m ramps."""
+    out = np.zeros(len(travelled))
+    length = float(travelled[-1]) if len(travelled) else 0.0
+    for _ in range(int(rng.poisson(LANE_CHANGES_PER_METRE * length))):
+        start, hold = rng.uniform(0.0, max(length - 40.0, 1.0)), rng.uniform(30.0, 80.0)
+        up = np.clip((travelled - start) / 20.0, 0.0, 1.0)
+        down = np.clip((start + 20.0 + hold - travelled) / 20.0, 0.0, 1.0)
+        ramp = np.minimum(up, down)
+        out = np.maximum(out, width * (3 * ramp**2 - 2 * ramp**3))
+    return out
+
+
+def drive(
+    centreline: Polyline,
+    passes,
+    num_frames: int,
+    seed: int | None = None,
+    lane_width=3.5,
+    max_lateral=None,
+) -> Route:
     """Frames over `centreline` for each pass (lateral metres right of travel, reverse flag).
 
     Frames are split evenly over the passes; later passes start a fraction of a spacing
     later so they do not sample the exact same spots. With a `seed`, every pass wanders
-    within its lane (up to MAX_DRIFT) and its speed changes along the way, and later
-    passes drive at another mean speed, as real drives do; without, they retrace the
-    lane centre at one spacing.
+    within its lane (up to MAX_DRIFT), slows for turns (corner_speed) and its speed changes
+    along the way, later passes drive at another mean speed and now and then change lane
+    (`lane_width` toward the street centre and back), as real drives do; without, they
+    retrace the lane centre at one spacing. `max_lateral` (metres) bounds how far from the
+    centre line a pass strays (clear of the parked cars).
     """
     num_passes = len(passes)
     counts = [num_frames // num_passes + (k < num_frames % num_passes) for k in range(num_passes)]
     spacing = centreline.length / max(counts[0], 1)
     positions, yaws, pass_index, laterals = [], [], [], []
+    lane_width = float(lane_width)
     for k, (spec, count) in enumerate(zip(passes, counts, strict=True)):
         steps = np.full(count, spacing)
         drift = np.zeros(count)
@@ -149,6 +198,13 @@ def drive(centreline: Polyline, passes, num_frames: int, seed: int | None = None
             travelled = np.arange(count) * spacing * mean
             steps = spacing * mean * (1.0 + _wander(rng, travelled, 0.12))
             drift = np.clip(_wander(rng, travelled, 1.1), -MAX_DRIFT, MAX_DRIFT)
+            # Slower through turns, at the same mean spacing (the pass covers its length).
+            where = (0.37 * k) * spacing + travelled
+            slow = corner_speed(centreline, centreline.length - where if spec.reverse else where)
+            steps = steps * slow * (steps.sum() / max((steps * slow).sum(), 1e-9))
+            if k > 0 and spec.lateral != 0:
+                side = -np.sign(spec.lateral)  # toward the street centre
+                drift = drift + side * _lane_changes(rng, travelled, lane_width)
         s = (0.37 * k) * spacing + np.r_[0.0, np.cumsum(steps)][:count]
         if spec.reverse:
             s = centreline.length - s
@@ -157,6 +213,8 @@ def drive(centreline: Polyline, passes, num_frames: int, seed: int | None = None
             tangent = -tangent
         right = np.stack([tangent[:, 1], -tangent[:, 0]], axis=1)
         lateral = spec.lateral + drift
+        if max_lateral is not None:
+            lateral = np.clip(lateral, -max_lateral, max_lateral)
         positions.append(xy + lateral[:, None] * right)
         # The car turns with its drift: heading follows the path it actually drives.
         turn = np.arctan(np.gradient(drift) / np.maximum(steps, 1e-3)) if count > 1 else 0.0

@@ -13,14 +13,9 @@ from scipy.spatial import cKDTree
 
 from lcpr_jax.data.synthetic import meshes as m
 from lcpr_jax.data.synthetic import street_life, terrain
+from lcpr_jax.data.synthetic.layout import DEFAULT_LAYOUT, Layout, get_layout
 from lcpr_jax.data.synthetic.routes import Polyline, Route, street_grid
 
-ROAD_HALF_WIDTH = 8.5  # four 3.5 m lanes plus a parking strip each side
-SIDEWALK_EDGE = 11.0
-FRONTAGE = 11.5  # building fronts start here (metres from the street centre)
-PARKING_OFFSET = 7.7
-POLE_OFFSET = 9.4
-STREET_TREE_OFFSET = 10.2
 MARGIN = 130.0  # world extent beyond the route: past the 80 m LiDAR range
 
 FACADE_COLOURS = np.array(
@@ -104,7 +99,9 @@ class World:
     """What the sensors see. `trees` [T, 6]: x, y, trunk height, canopy radius, canopy
     height, ground z; `parking` [P, 6]: kerb-side slots x, y, yaw, outward normal (2, away
     from the street centre), parkable (1) or not (0). `roads` answers distance queries for the
-    ground texture; `canal_half_width(along)` is set for the waterway."""
+    ground texture; `canal_half_width(along)` is set for the waterway. `layout` is the
+    town's (layout.py: street widths, blocks); `route_xy` [N, 2] every frame's position,
+    which traffic keeps clear of (no car is parked in the rig's path)."""
 
     kind: str
     seed: int
@@ -115,6 +112,17 @@ class World:
     water_level: float | None = None
     canal_half_width: object = None
     terrain: object = None  # terrain.Terrain; None: flat
+    layout: Layout = None
+    route_xy: np.ndarray = None
+    lamps: np.ndarray = None  # [L, 3] street lamp heads (lit at dusk and night)
+
+    def __post_init__(self):
+        if self.layout is None:
+            self.layout = get_layout(DEFAULT_LAYOUT)
+
+    @property
+    def street(self):
+        return self.layout.street
 
     def ground_height(self, xy) -> np.ndarray:
         """Ground height [n] at xy [n, 2] (0 on flat ground)."""
@@ -147,6 +155,21 @@ class World:
                 keep=condition.foliage,
                 lumpiness=0.35,
             )
+            if condition.season == "winter":  # a bare crown: its branches show
+                twigs = np.random.default_rng([self.seed, 306, i])
+                for _ in range(5):
+                    a, r = twigs.uniform(0, 2 * np.pi), twigs.uniform(0.2, 0.8) * radius
+                    m.add_cylinder(
+                        b,
+                        x + r * np.cos(a),
+                        y + r * np.sin(a),
+                        0.05,
+                        z0 + trunk,
+                        z0 + trunk + twigs.uniform(0.5, 1.0) * height,
+                        m.TRUNK,
+                        (0.3, 0.24, 0.18),
+                        sides=4,
+                    )
         if len(self.parking):
             slots = self.parking[self.parking[:, 5] > 0]
             stay = np.random.default_rng([self.seed, 404]).random(len(slots))
@@ -162,7 +185,7 @@ class World:
                     continue
                 colour = CAR_COLOURS[int(key * 997) % len(CAR_COLOURS)]
                 _add_car(b, x + shift * np.cos(yaw), y + shift * np.sin(yaw), yaw, colour, key)
-            street_life.add(b, self.seed, self.parking, condition, cars)
+            street_life.add(b, self.seed, self.parking, condition, cars, self)
         return b.build()
 
 
@@ -185,8 +208,12 @@ def _add_car(b, x, y, yaw, colour, key=0.5):
     )
 
 
+LAMP_HEIGHT = 6.7
+
+
 def _add_pole(b, x, y, toward):
-    """A street lamp: pole plus an arm over the road in direction `toward` (radians)."""
+    """A street lamp: pole plus an arm over the road in direction `toward` (radians);
+    returns where its lamp hangs (x, y)."""
     m.add_cylinder(b, x, y, 0.12, 0.0, 7.0, m.POLE, (0.4, 0.42, 0.45), sides=6)
     m.add_box(
         b,
@@ -198,6 +225,7 @@ def _add_pole(b, x, y, toward):
         m.POLE,
         (0.4, 0.42, 0.45),
     )
+    return x + 1.6 * np.cos(toward), y + 1.6 * np.sin(toward)
 
 
 def _add_trunk(b, tree):
@@ -243,7 +271,7 @@ def _building(b, rng, centre, along, depth, yaw, height, palette_shift):
     )
 
 
-def _frontage(b, trees, rng, origin, direction, inward, length, depth_max, style, ok=None):
+def _frontage(b, trees, rng, origin, direction, inward, length, depth_max, style, layout, ok=None):
     """Buildings, gaps, trees and walls along one street side, fronts facing the street.
 
     origin [2]: start of the side at the frontage line; direction / inward: unit vectors
@@ -254,7 +282,7 @@ def _frontage(b, trees, rng, origin, direction, inward, length, depth_max, style
     shift = int(rng.integers(12))
     s = rng.uniform(0.0, 4.0)
     while s < length - 3.0:
-        if rng.random() < 0.22:  # a gap: garden trees, a wall, or nothing
+        if rng.random() < layout.gap_chance:  # a gap: garden trees, a wall, or nothing
             gap = min(rng.uniform(4.0, 16.0), length - s)
             kind = rng.random()
             if kind < 0.5:
@@ -279,7 +307,8 @@ def _frontage(b, trees, rng, origin, direction, inward, length, depth_max, style
             continue
         width = min(rng.uniform(7.0, 26.0), length - s)
         depth = rng.uniform(min(8.0, depth_max), depth_max)
-        setback = rng.uniform(0.0, 4.0) if rng.random() < 0.35 else 0.0
+        chance, deepest = layout.setback
+        setback = rng.uniform(0.0, deepest) if rng.random() < chance else 0.0
         height = rng.uniform(lo, hi)
         centre = origin + direction * (s + width / 2) + inward * (setback + depth / 2)
         if ok is not None:
@@ -298,7 +327,9 @@ def _frontage(b, trees, rng, origin, direction, inward, length, depth_max, style
         s += width
 
 
-def _street_furniture(b, trees, parking, rng, start, direction, length, ok=None):
+def _street_furniture(
+    b, trees, parking, rng, start, direction, length, street, ok=None, lamps=None
+):
     """Poles, street trees and parking spots along both sides of a street segment.
 
     start [2]: the segment's start on the street centre; `ok` as in `_frontage`.
@@ -309,22 +340,24 @@ def _street_furniture(b, trees, parking, rng, start, direction, length, ok=None)
     for side in (-1.0, 1.0):
         s = rng.uniform(5.0, 20.0)
         while s < length:
-            p = start + direction * s + side * normal * POLE_OFFSET
+            p = start + direction * s + side * normal * street.pole
             if ok is None or ok(p[None])[0]:
-                _add_pole(b, p[0], p[1], np.arctan2(-side * normal[1], -side * normal[0]))
+                head = _add_pole(b, p[0], p[1], np.arctan2(-side * normal[1], -side * normal[0]))
+                if lamps is not None:
+                    lamps.append(head)
             s += rng.uniform(22.0, 40.0)
         if tree_lined:
             s = rng.uniform(3.0, 10.0)
             while s < length:
-                p = start + direction * s + side * normal * STREET_TREE_OFFSET
+                p = start + direction * s + side * normal * street.tree
                 if ok is None or ok(p[None])[0]:
                     trees.append(_tree(rng, p[0], p[1], scale=0.8))
                 s += rng.uniform(8.0, 16.0)
         s = rng.uniform(2.0, 6.0)
         while s < length:
-            p = start + direction * s + side * normal * PARKING_OFFSET
+            p = start + direction * s + side * normal * street.parking
             parkable = rng.random() < 0.7  # the rest: driveways, hydrants, bus stops
-            if ok is None or ok(p[None], PARKING_OFFSET - 0.5)[0]:
+            if ok is None or ok(p[None], street.parking - 0.5)[0]:
                 parking.append((p[0], p[1], yaw, *(side * normal), parkable))
             s += 6.0
 
@@ -351,23 +384,50 @@ def _ground(b, lo, hi, cell=1.0, outer=200.0):
         b.add(v, t, m.GROUND, (0.5, 0.5, 0.5))
 
 
-def _finish(kind, seed, b, trees, parking, roads, route=None, **kw) -> World:
+def _finish(kind, seed, b, trees, parking, roads, route=None, lamps=(), **kw) -> World:
     trees = np.array(trees, np.float64).reshape(-1, 6)
     for tree in trees:
         _add_trunk(b, tree)
     parking = np.array(parking, np.float64).reshape(-1, 6)
     hills = None if kind == "waterway" or route is None else route.terrain
-    world = World(kind, seed, b.build(), trees, parking, roads, terrain=hills, **kw)
+    route_xy = None if route is None else _driven_path(route)
+    world = World(
+        kind, seed, b.build(), trees, parking, roads, terrain=hills, route_xy=route_xy, **kw
+    )
     world.static = world.raise_to_ground(world.static)
+    lamps = np.array(lamps, np.float64).reshape(-1, 2)
+    world.lamps = np.c_[lamps, world.ground_height(lamps) + LAMP_HEIGHT].astype(np.float32)
     return world
 
 
-def build_urban_grid(seed: int, route: Route) -> World:
+def _driven_path(route: Route, step: float = 0.5) -> np.ndarray:
+    """Points [K, 2] every `step` metres between consecutive frames of each pass."""
+    out = [route.positions]
+    same = np.flatnonzero(np.diff(route.pass_index) == 0)
+    if len(same):
+        a, b = route.positions[same], route.positions[same + 1]
+        gap = np.linalg.norm(b - a, axis=1)
+        for k in range(1, int(np.ceil(gap.max() / step))):
+            frac = np.minimum(k * step / np.maximum(gap, 1e-9), 1.0)[:, None]
+            out.append(a + frac * (b - a))
+    return np.concatenate(out)
+
+
+def _pick_style(rng, layout: Layout) -> str:
+    names = list(layout.styles)
+    p = np.array([layout.styles[n] for n in names])
+    return str(rng.choice(names, p=p / p.sum()))
+
+
+def build_urban_grid(seed: int, route: Route, layout: Layout | None = None) -> World:
     """The seed's town on its street grid, filled in around the route."""
-    xs, ys = street_grid(seed)
+    layout = layout or get_layout(DEFAULT_LAYOUT)
+    street = layout.street
+    front = street.frontage
+    xs, ys = street_grid(seed, layout.gaps)
     pts = route.centreline.points
     lo, hi = pts.min(0) - MARGIN, pts.max(0) + MARGIN
-    b, trees, parking = m.MeshBuilder(), [], []
+    b, trees, parking, lamps = m.MeshBuilder(), [], [], []
     _ground(b, lo, hi)
     for i in range(len(xs) - 1):
         for j in range(len(ys) - 1):
@@ -376,38 +436,40 @@ def build_urban_grid(seed: int, route: Route) -> World:
                 continue
             # Each block has its own rng, so the town does not depend on the route's extent.
             rng = np.random.default_rng([seed, 7, i, j])
-            _block(b, trees, rng, x0 + FRONTAGE, x1 - FRONTAGE, y0 + FRONTAGE, y1 - FRONTAGE)
+            _block(b, trees, rng, x0 + front, x1 - front, y0 + front, y1 - front, layout)
             # Street segments along the block's bottom (y = y0) and left (x = x0) edges.
-            seg = FRONTAGE + 2.0
-            _street_furniture(
-                b,
-                trees,
-                parking,
-                rng,
-                np.array([x0 + seg, y0]),
-                np.array([1.0, 0.0]),
-                x1 - x0 - 2 * seg,
-            )
-            _street_furniture(
-                b,
-                trees,
-                parking,
-                rng,
-                np.array([x0, y0 + seg]),
-                np.array([0.0, 1.0]),
-                y1 - y0 - 2 * seg,
-            )
-    return _finish("urban", seed, b, trees, parking, GridRoads(xs, ys), route)
+            seg = front + 2.0
+            for start, direction, length in (
+                ((x0 + seg, y0), (1.0, 0.0), x1 - x0 - 2 * seg),
+                ((x0, y0 + seg), (0.0, 1.0), y1 - y0 - 2 * seg),
+            ):
+                _street_furniture(
+                    b,
+                    trees,
+                    parking,
+                    rng,
+                    np.array(start),
+                    np.array(direction),
+                    length,
+                    street,
+                    lamps=lamps,
+                )
+    roads = GridRoads(xs, ys)
+    return _finish("urban", seed, b, trees, parking, roads, route, lamps, layout=layout)
 
 
-def _block(b, trees, rng, x0, x1, y0, y1):
+def _block(b, trees, rng, x0, x1, y0, y1, layout):
     w, h = x1 - x0, y1 - y0
     if w < 4.0 or h < 4.0:
         return
-    style = rng.choice(["park", "low", "mid", "high", "mixed"], p=[0.12, 0.3, 0.3, 0.1, 0.18])
+    style = _pick_style(rng, layout)
     if style == "park":
         for _ in range(int(w * h / rng.uniform(60.0, 160.0))):
             trees.append(_tree(rng, rng.uniform(x0, x1), rng.uniform(y0, y1), scale=1.2))
+        return
+    if style == "field":  # open land: a few trees along a hedgerow far from the street
+        for _ in range(int(rng.integers(0, 4))):
+            trees.append(_tree(rng, rng.uniform(x0, x1), y1 - rng.uniform(0, 5), scale=1.1))
         return
     # Bottom and top rows run the full width; the left and right rows stop short of their
     # deepest buildings, so no two buildings share a face (coplanar faces flicker).
@@ -431,6 +493,7 @@ def _block(b, trees, rng, x0, x1, y0, y1):
             length,
             depth_max,
             style,
+            layout,
         )
 
 
@@ -441,19 +504,22 @@ def _clearance(roads, clear):
     return ok
 
 
-def build_urban_route(seed: int, route: Route) -> World:
+def build_urban_route(seed: int, route: Route, layout: Layout | None = None) -> World:
     """A town along an arbitrary route (e.g. a KITTI pose file): the route is the street."""
+    layout = layout or get_layout(DEFAULT_LAYOUT)
+    street = layout.street
+    front = street.frontage
     roads = PathRoads(route.centreline)
     pts = route.centreline.points
     lo, hi = pts.min(0) - MARGIN, pts.max(0) + MARGIN
-    b, trees, parking = m.MeshBuilder(), [], []
+    b, trees, parking, lamps = m.MeshBuilder(), [], [], []
     _ground(b, lo, hi)
-    ok = _clearance(roads, FRONTAGE - 0.5)
+    ok = _clearance(roads, front - 0.5)
     piece = 120.0  # metres of street with one style
     line = route.centreline
     for k in range(int(np.ceil(line.length / piece))):
         rng = np.random.default_rng([seed, 8, k])
-        style = rng.choice(["park", "low", "mid", "high", "mixed"], p=[0.1, 0.3, 0.3, 0.1, 0.2])
+        style = _pick_style(rng, layout)
         s0, s1 = k * piece, min((k + 1) * piece, line.length)
         # Short straight pieces follow the curve; each gets its own frontage on both sides.
         for a in np.arange(s0, s1, 30.0):
@@ -461,33 +527,43 @@ def build_urban_route(seed: int, route: Route) -> World:
             (p0, t0), (p1, _) = [(p[0], t[0]) for p, t in (line.at([a]), line.at([a + seg]))]
             direction = (p1 - p0) / max(np.linalg.norm(p1 - p0), 1e-6)
             normal = np.array([-direction[1], direction[0]])
-            if style != "park":
+            if style not in ("park", "field"):
                 for side in (-1.0, 1.0):
                     _frontage(
                         b,
                         trees,
                         rng,
-                        p0 + side * normal * FRONTAGE,
+                        p0 + side * normal * front,
                         direction,
                         side * normal,
                         seg,
                         16.0,
                         style,
+                        layout,
                         ok=ok,
                     )
-            else:
+            elif style == "park":
                 for _ in range(int(seg / 5)):
                     p = (
                         p0
                         + direction * rng.uniform(0, seg)
-                        + normal * rng.choice([-1, 1]) * rng.uniform(FRONTAGE, FRONTAGE + 25)
+                        + normal * rng.choice([-1, 1]) * rng.uniform(front, front + 25)
                     )
                     if ok(p[None])[0]:
                         trees.append(_tree(rng, p[0], p[1], scale=1.2))
             _street_furniture(
-                b, trees, parking, rng, p0, direction, seg, ok=_clearance(roads, POLE_OFFSET - 0.5)
+                b,
+                trees,
+                parking,
+                rng,
+                p0,
+                direction,
+                seg,
+                street,
+                ok=_clearance(roads, street.pole - 0.5),
+                lamps=lamps,
             )
-    return _finish("urban", seed, b, trees, parking, roads, route)
+    return _finish("urban", seed, b, trees, parking, roads, route, lamps, layout=layout)
 
 
 def build_waterway(seed: int, route: Route) -> World:
@@ -570,7 +646,12 @@ def build_waterway(seed: int, route: Route) -> World:
     )
 
 
-def build_world(kind: str, seed: int, route: Route, grid: bool) -> World:
+def build_world(kind: str, seed: int, route: Route, grid: bool, layout=DEFAULT_LAYOUT) -> World:
+    """The world of `kind` (urban | waterway) around `route`; towns in `layout` (a name in
+    layout.LAYOUTS or a Layout)."""
     if kind == "waterway":
         return build_waterway(seed, route)
-    return build_urban_grid(seed, route) if grid else build_urban_route(seed, route)
+    layout = get_layout(layout) if isinstance(layout, str) else layout
+    if grid:
+        return build_urban_grid(seed, route, layout)
+    return build_urban_route(seed, route, layout)

@@ -131,13 +131,15 @@ class RayScene:
         return self.scene.test_occlusions(rays, nthreads=self.nthreads).numpy().astype(bool)
 
 
-def scan(scene: RayScene, world, pose, spec: LidarSpec, directions, rng, motion=None, rain=0.0):
+def scan(
+    scene: RayScene, world, pose, spec: LidarSpec, directions, rng, motion=None, rain=0.0, fog=0.0
+):
     """One LiDAR sweep from `pose` [4, 4] (LiDAR to world): float32 [M, 4] x, y, z,
     reflectance in the LiDAR frame. The water surface and misses return nothing.
     `spec.model` "real" adds the real sensor's imperfections (lidar.real_scan; `motion`
     is the sensor's translation and yaw over the sweep); "ideal" is an instant sweep."""
     if spec.model == "real":
-        return lidar.real_scan(scene, world, pose, spec, directions, rng, motion, rain)
+        return lidar.real_scan(scene, world, pose, spec, directions, rng, motion, rain, fog)
     world_dirs = rotate(directions, pose[:3, :3])
     t, tri, normals = scene.cast(pose[:3, 3], world_dirs)
     n = len(t)
@@ -187,8 +189,18 @@ class Camera:
         miss = np.flatnonzero(~hit)
         colour[miss] = shading.sky(dirs[miss], condition)
         idx = np.flatnonzero(hit)
+        forward = pose[:3, 2].astype(np.float32)  # headlights point where the camera does
         colour[idx] = self._shade(
-            scene, world, condition, origin, dirs[idx], t[idx], tri[idx], normals[idx], rng
+            scene,
+            world,
+            condition,
+            origin,
+            dirs[idx],
+            t[idx],
+            tri[idx],
+            normals[idx],
+            rng,
+            forward=forward,
         )
         if look is not None:
             rain = getattr(condition, "rain", 0.0)
@@ -199,7 +211,9 @@ class Camera:
         h, w = self.image_size
         return np.clip(colour, 0.0, 255.0).astype(np.uint8).reshape(h, w, 3)
 
-    def _shade(self, scene, world, condition, origin, dirs, t, tri, normals, rng, bounce=True):
+    def _shade(
+        self, scene, world, condition, origin, dirs, t, tri, normals, rng, bounce=True, forward=None
+    ):
         points = origin + dirs * t[:, None]
         # Face the normals toward the viewer: winding order of the meshes is arbitrary.
         normals = normals * np.where(dot(normals, dirs) > 0, np.float32(-1), np.float32(1))[:, None]
@@ -215,7 +229,13 @@ class Camera:
             lit[facing] = ~blocked
         elif len(facing):
             lit[facing] = 1.0
-        colour = albedo * shading.light(condition, normals, lit)
+        irradiance = shading.light(condition, normals, lit)
+        if getattr(condition, "lights", 0.0):
+            eye = origin if forward is not None else None
+            irradiance = irradiance + shading.artificial_light(
+                world, condition, points, normals, eye, forward
+            )
+        colour = albedo * irradiance
         water = np.flatnonzero(mat == m.WATER)
         if bounce and len(water):
             colour[water] = self._water(scene, world, condition, points[water], dirs[water], rng)
