@@ -82,6 +82,19 @@ def ego_blocked(directions) -> np.ndarray:
     return blocked
 
 
+_EGO_CACHE: dict = {}
+
+
+def _ego_blocked_cached(directions) -> np.ndarray:
+    """ego_blocked of the one direction table a generation reuses for every frame."""
+    hit = _EGO_CACHE.get(id(directions))
+    if hit is None or hit[0] is not directions:
+        if len(_EGO_CACHE) > 4:
+            _EGO_CACHE.clear()
+        hit = _EGO_CACHE[id(directions)] = (directions, ego_blocked(directions))
+    return hit[1]
+
+
 def _rotate_z(vectors, angle):
     """vectors [n, 3] turned by `angle` [n] radians about z."""
     c, s = np.cos(angle), np.sin(angle)
@@ -164,7 +177,7 @@ def real_scan(
     refl = REFLECTANCE[np.minimum(mat, m.NUM_MATERIALS - 1)].copy()
     # Dark paint reflects the laser little too: scale by the surface's albedo (not the
     # ground's, whose texture is shaded per point).
-    albedo = scene.colour[np.maximum(tri, 0)].mean(axis=1)
+    albedo = scene.albedo[np.maximum(tri, 0)]
     refl = np.where(mat == m.GROUND, refl, refl * (0.3 + 1.4 * albedo))
     refl[window] = 0.06
     if rain:
@@ -195,7 +208,7 @@ def real_scan(
         intensity = np.where(back, 0.01 + 0.04 * u[3], intensity)
         hit, mat, p_drop = hit | back, np.where(back, m.WALL, mat), np.where(back, 0.0, p_drop)
     keep = hit & np.isfinite(r) & (mat != m.WATER) & (mat != 255) & (u[3] >= p_drop)
-    keep &= ~ego_blocked(directions)
+    keep &= ~_ego_blocked_cached(directions)
     keep &= (r >= spec.min_range) & (r <= spec.max_range)
     idx = np.flatnonzero(keep)
     beam = idx // steps

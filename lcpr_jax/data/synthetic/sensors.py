@@ -106,6 +106,7 @@ class RayScene:
         self.material = np.concatenate(mats)
         self.colour = np.concatenate(cols)
         self.params = np.concatenate(pars)
+        self.albedo = self.colour.mean(axis=1)  # grey level per triangle (LiDAR reflectance)
 
     def _rays(self, origins, directions):
         """Rays [n, 6] for origins and directions, each [n, 3] or one shared [3]."""
