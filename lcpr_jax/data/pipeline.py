@@ -31,9 +31,13 @@ def _synthetic_complete(root: Path, sequence: str, preset: str, seed: int, num_f
             made = json.loads(marker.read_text())
         except (OSError, json.JSONDecodeError):
             return False
-        # "sensor": worlds made before the realistic sensors (no such key) are made again.
+        from lcpr_jax.data.synthetic.generator import WORLD_VERSION
+
+        # "sensor": worlds made before the realistic sensors (no such key) are made again,
+        # and so are those of an older world version (another town for the same arguments).
         wanted = {"preset": preset, "seed": seed, "num_frames": num_frames, "complete": True}
         wanted["sensor"] = "real"
+        wanted["world_version"] = WORLD_VERSION
         if any(made.get(k) != v for k, v in wanted.items()) or made.get("route_file"):
             return False
     num_poses = sum(1 for line in poses.read_text().splitlines() if line.strip())

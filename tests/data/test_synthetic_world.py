@@ -141,3 +141,35 @@ def test_drivers_slow_for_turns_and_later_passes_change_lane():
     route = plan_route("urban-loop", 2, 400)
     steps = np.linalg.norm(np.diff(route.positions[route.pass_index == 0], axis=0), axis=1)
     assert steps.min() < 0.7 * np.median(steps)
+
+
+def test_lens_distortion_rays_project_back_through_the_calib(tmp_path):
+    from lcpr_jax.data.synthetic.sensors import Camera
+
+    pinhole, lens = Camera((47, 155)), Camera((47, 155), (-0.3, 0.1))
+    rays = lens.directions.astype(np.float64)
+    pixels = cv2.projectPoints(rays, np.zeros(3), np.zeros(3), lens.k, lens.distortion)[0][:, 0]
+    h, w = lens.image_size
+    grid = np.stack(np.meshgrid(np.arange(w), np.arange(h)), -1).reshape(-1, 2)
+    assert np.abs(pixels - grid).max() < 0.05
+    corner = np.degrees(np.arccos(np.clip(np.sum(rays[0] * pinhole.directions[0]), -1, 1)))
+    assert corner > 1.0  # barrel distortion: the corner pixel looks further out
+    generate(tmp_path, "00", "urban-loop", 0, 1, distortion=(-0.3, 0.1), **TINY)
+    lines = (tmp_path / "sequences/00/distortion.txt").read_text().splitlines()
+    assert lines[1].startswith("D2:") and float(lines[1].split()[1]) == -0.3
+    with pytest.raises(ConfigError, match="lens distortion"):
+        generate(tmp_path, "00", "urban-loop", 0, 1, distortion=(5.0,), **TINY)
+
+
+def test_worlds_of_an_older_version_are_made_again(tmp_path):
+    import json
+
+    from lcpr_jax.data.pipeline import _synthetic_complete
+
+    generate(tmp_path, "00", "urban-loop", 0, 1, **TINY)
+    assert _synthetic_complete(tmp_path, "00", "urban-loop", 0, 1)
+    marker = tmp_path / "sequences/00/synthetic.json"
+    made = json.loads(marker.read_text())
+    del made["world_version"]
+    marker.write_text(json.dumps(made))
+    assert not _synthetic_complete(tmp_path, "00", "urban-loop", 0, 1)

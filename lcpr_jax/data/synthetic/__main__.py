@@ -63,6 +63,13 @@ def main(argv=None) -> int:
         help="town layout: residential (two-lane streets, KITTI 00-like; the default of "
         "urban presets), arterial (four lanes), suburban (front gardens, open fields)",
     )
+    parser.add_argument(
+        "--lens-distortion",
+        default=None,
+        metavar="K1,K2[,P1,P2,K3]",
+        help="render through a distorting lens (OpenCV's coefficients, e.g. -0.3,0.1) and "
+        "write distortion.txt beside calib.txt; default: rectified images as KITTI's",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
 
@@ -71,6 +78,13 @@ def main(argv=None) -> int:
         assert len(image_size) == 2 and min(image_size) > 0
     except (ValueError, AssertionError):
         parser.error(f"--image-size {args.image_size!r}: expected HxW such as 188x620")
+
+    distortion = None
+    if args.lens_distortion is not None:
+        try:
+            distortion = [float(v) for v in args.lens_distortion.split(",")]
+        except ValueError:
+            parser.error(f"--lens-distortion {args.lens_distortion!r}: expected numbers a,b")
 
     from lcpr_jax.data.synthetic.generator import generate
 
@@ -96,6 +110,7 @@ def main(argv=None) -> int:
                 azimuth_steps=args.azimuth_steps,
                 sensor=args.sensor,
                 layout=args.layout,
+                distortion=distortion,
                 image_size=image_size,
                 progress=not args.no_progress,
             )

@@ -18,6 +18,7 @@ from lcpr_jax.data.synthetic.lidar import SWEEP_SECONDS
 from lcpr_jax.data.synthetic.presets import CONDITIONS, get_preset
 from lcpr_jax.data.synthetic.scene import build_world
 from lcpr_jax.data.synthetic.sensors import Camera, LidarSpec, RayScene, scan
+from lcpr_jax.data.synthetic.sensors import distortion_coefficients as camera_distortion
 from lcpr_jax.data.synthetic.terrain import Terrain, street_profile
 from lcpr_jax.data.synthetic.terrain import pose_tilt as tilt
 from lcpr_jax.errors import ConfigError, DataError
@@ -25,6 +26,9 @@ from lcpr_jax.errors import ConfigError, DataError
 IMAGE_SIZE = (188, 620)  # (H, W): half the KITTI size, same aspect
 SPEED = {"urban": 8.0, "waterway": 3.0}  # metres per second, for times.txt
 MARKER = "synthetic.json"
+# Raised whenever the same arguments would give another world, so the caches of data
+# pipelines (data/pipeline.py) make theirs again: 2 the residential layout of issue 14.
+WORLD_VERSION = 2
 MIN_CANAL_LOOP = 400.0  # metres
 
 
@@ -117,6 +121,7 @@ def _prepare_folder(paths, args) -> None:
     # A rerun (maybe with other arguments) starts clean, so the result is byte-identical.
     paths["poses"].unlink(missing_ok=True)
     (paths["sequence"] / "contact_sheet.png").unlink(missing_ok=True)
+    (paths["sequence"] / "distortion.txt").unlink(missing_ok=True)
     for sub in ("velodyne", "image_2"):
         shutil.rmtree(paths[sub], ignore_errors=True)
         paths[sub].mkdir(parents=True)
@@ -136,6 +141,7 @@ def generate(
     image_size=IMAGE_SIZE,
     sensor: str = "real",
     layout: str | None = None,
+    distortion=None,
     progress: bool = True,
     contact_sheet: bool = True,
     workers: int | None = None,
@@ -155,7 +161,9 @@ def generate(
     them (lidar.py, camera_effects.py); "ideal" keeps the exact geometry of an even-beam,
     instant LiDAR and a clean camera (`azimuth_steps` default: 2083 real, 1024 ideal).
     `layout` (a name in layout.LAYOUTS: residential, arterial, suburban) overrides the
-    preset's town layout.
+    preset's town layout. `distortion` (k1, k2[, p1, p2, k3], OpenCV's) renders the images
+    through a distorting lens and writes `distortion.txt` (K2, D2) beside calib.txt, whose
+    P2 stays the undistorted pinhole; None (default): rectified images as KITTI's.
     `workers` frames render at a time (threads; default: up to 4, one a core); the bytes
     do not depend on it. Returns the sequence folder.
     """
@@ -179,16 +187,20 @@ def generate(
         azimuth_steps=lidar.azimuth_steps,
         image_size=list(image_size),
         layout=town,
+        world_version=WORLD_VERSION,
+        distortion=None if distortion is None else list(camera_distortion(distortion)),
         route_file=None if route_file is None else os.path.basename(route_file),
     )
     paths = writer.sequence_paths(root, sequence)
     _check_folder(paths)
     directions = lidar.directions()  # also checks the beam count
-    camera = Camera(image_size)
+    camera = Camera(image_size, distortion)
     route = plan_route(preset, seed, num_frames, route_file, town)
     world = build_world(spec.world, seed, route, grid=route_file is None, layout=town)
     _prepare_folder(paths, args)
     writer.write_calib(paths["calib"], image_size)
+    if camera.distortion is not None:
+        writer.write_distortion(paths["sequence"] / "distortion.txt", image_size, camera.distortion)
 
     velo = lidar_poses(route)
     cam = velo @ cam2_in_velo()

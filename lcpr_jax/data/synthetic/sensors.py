@@ -79,6 +79,21 @@ class LidarSpec:
         return d.reshape(-1, 3)
 
 
+def distortion_coefficients(values) -> np.ndarray:
+    """OpenCV's five coefficients (k1, k2, p1, p2, k3) [5] from 2 to 5 numbers (the rest 0)."""
+    try:
+        out = np.zeros(5)
+        given = np.asarray(values, np.float64).ravel()
+        assert 2 <= len(given) <= 5 and np.all(np.isfinite(given)) and np.all(np.abs(given) < 1)
+        out[: len(given)] = given
+    except (ValueError, TypeError, AssertionError) as err:
+        raise ConfigError(
+            f"lens distortion {values!r}: expected 2 to 5 numbers k1, k2[, p1, p2, k3] "
+            "(OpenCV's), each between -1 and 1"
+        ) from err
+    return out
+
+
 class RayScene:
     """RaycastingScene over meshes, with their triangle attributes in one table."""
 
@@ -168,15 +183,24 @@ def scan(
 
 
 class Camera:
-    """A pinhole camera with KITTI-like intrinsics for `image_size` (H, W), OpenCV axes."""
+    """A pinhole camera with KITTI-like intrinsics for `image_size` (H, W), OpenCV axes;
+    `distortion` (k1, k2, p1, p2, k3 as OpenCV's) renders through a lens with that radial
+    and tangential distortion (None: an ideal, rectified pinhole as KITTI's images)."""
 
-    def __init__(self, image_size):
+    def __init__(self, image_size, distortion=None):
         self.image_size = tuple(int(v) for v in image_size)
         h, w = self.image_size
         self.k = intrinsics(self.image_size)
         u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
         pix = np.stack([u.ravel(), v.ravel(), np.ones(h * w)], axis=1)
         d = pix @ np.linalg.inv(self.k).T
+        self.distortion = None if distortion is None else distortion_coefficients(distortion)
+        if self.distortion is not None:
+            import cv2
+
+            # Each pixel of the distorted image looks along its undistorted ray.
+            flat = cv2.undistortPoints(pix[:, None, :2], self.k, self.distortion)[:, 0]
+            d = np.c_[flat, np.ones(len(flat))]
         self.directions = (d / np.linalg.norm(d, axis=1, keepdims=True)).astype(np.float32)
 
     def render(self, scene: RayScene, world, condition, pose, rng, look=None) -> np.ndarray:

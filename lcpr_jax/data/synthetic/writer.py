@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lcpr_jax.data.synthetic.calib import projections, velo_to_cam
+from lcpr_jax.data.synthetic.calib import intrinsics, projections, velo_to_cam
 
 
 def sequence_paths(root: str | os.PathLike, sequence: str) -> dict[str, Path]:
@@ -32,6 +32,13 @@ def write_calib(path: Path, image_size) -> None:
     lines = [f"P{cam}: {_row(p)}" for cam, p in sorted(projections(image_size).items())]
     lines.append(f"Tr: {_row(velo_to_cam()[:3])}")
     path.write_text("\n".join(lines) + "\n")
+
+
+def write_distortion(path: Path, image_size, coefficients) -> None:
+    """distortion.txt beside calib.txt: K2 (3x3, the pinhole of P2) and D2 (k1, k2, p1, p2,
+    k3 as OpenCV's): cv2.undistort(image, K2, D2) gives the image P2 projects into."""
+    k = intrinsics(image_size)
+    path.write_text(f"K2: {_row(k)}\nD2: {_row(np.asarray(coefficients))}\n")
 
 
 def write_times(path: Path, times) -> None:
