@@ -1,4 +1,5 @@
-"""Presets: which world, which passes over the route, and the conditions of each pass."""
+"""Presets: which world and town layout, which passes over the route, and the conditions
+(season, light, weather) of each pass."""
 
 from __future__ import annotations
 

@@ -1,7 +1,9 @@
 """Procedural worlds around a route: a town (streets, buildings, trees, poles, cars) or a canal.
 
 A world is a static mesh plus what changes between passes (foliage, parked cars), built
-from the world seed alone, so the same seed gives the same town.
+from the world seed alone, so the same seed gives the same town. Towns follow a layout
+(layout.py): the default residential two-lane streets, four-lane arterials, or suburbs
+with front gardens and open fields.
 """
 
 from __future__ import annotations
