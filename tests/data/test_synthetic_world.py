@@ -173,3 +173,17 @@ def test_worlds_of_an_older_version_are_made_again(tmp_path):
     del made["world_version"]
     marker.write_text(json.dumps(made))
     assert not _synthetic_complete(tmp_path, "00", "urban-loop", 0, 1)
+
+
+def test_cli_refuses_unknown_layouts_and_bad_distortion(tmp_path, capsys):
+    from lcpr_jax.data.synthetic.__main__ import main as cli_main
+
+    base = ["--preset", "urban-loop", "--out", str(tmp_path), "--frames", "1"]
+    for extra, said in (
+        (["--layout", "maze"], "invalid choice: 'maze'"),
+        (["--lens-distortion", "a,b"], "--lens-distortion 'a,b'"),
+    ):
+        with pytest.raises(SystemExit):
+            cli_main(base + extra)
+        assert said in capsys.readouterr().err
+    assert not (tmp_path / "sequences").exists()
