@@ -79,6 +79,21 @@ class LidarSpec:
         return d.reshape(-1, 3)
 
 
+def distortion_coefficients(values) -> np.ndarray:
+    """OpenCV's five coefficients (k1, k2, p1, p2, k3) [5] from 2 to 5 numbers (the rest 0)."""
+    try:
+        out = np.zeros(5)
+        given = np.asarray(values, np.float64).ravel()
+        assert 2 <= len(given) <= 5 and np.all(np.isfinite(given)) and np.all(np.abs(given) < 1)
+        out[: len(given)] = given
+    except (ValueError, TypeError, AssertionError) as err:
+        raise ConfigError(
+            f"lens distortion {values!r}: expected 2 to 5 numbers k1, k2[, p1, p2, k3] "
+            "(OpenCV's), each between -1 and 1"
+        ) from err
+    return out
+
+
 class RayScene:
     """RaycastingScene over meshes, with their triangle attributes in one table."""
 
@@ -106,6 +121,7 @@ class RayScene:
         self.material = np.concatenate(mats)
         self.colour = np.concatenate(cols)
         self.params = np.concatenate(pars)
+        self.albedo = self.colour.mean(axis=1)  # grey level per triangle (LiDAR reflectance)
 
     def _rays(self, origins, directions):
         """Rays [n, 6] for origins and directions, each [n, 3] or one shared [3]."""
@@ -131,13 +147,15 @@ class RayScene:
         return self.scene.test_occlusions(rays, nthreads=self.nthreads).numpy().astype(bool)
 
 
-def scan(scene: RayScene, world, pose, spec: LidarSpec, directions, rng, motion=None, rain=0.0):
+def scan(
+    scene: RayScene, world, pose, spec: LidarSpec, directions, rng, motion=None, rain=0.0, fog=0.0
+):
     """One LiDAR sweep from `pose` [4, 4] (LiDAR to world): float32 [M, 4] x, y, z,
     reflectance in the LiDAR frame. The water surface and misses return nothing.
     `spec.model` "real" adds the real sensor's imperfections (lidar.real_scan; `motion`
     is the sensor's translation and yaw over the sweep); "ideal" is an instant sweep."""
     if spec.model == "real":
-        return lidar.real_scan(scene, world, pose, spec, directions, rng, motion, rain)
+        return lidar.real_scan(scene, world, pose, spec, directions, rng, motion, rain, fog)
     world_dirs = rotate(directions, pose[:3, :3])
     t, tri, normals = scene.cast(pose[:3, 3], world_dirs)
     n = len(t)
@@ -165,15 +183,24 @@ def scan(scene: RayScene, world, pose, spec: LidarSpec, directions, rng, motion=
 
 
 class Camera:
-    """A pinhole camera with KITTI-like intrinsics for `image_size` (H, W), OpenCV axes."""
+    """A pinhole camera with KITTI-like intrinsics for `image_size` (H, W), OpenCV axes;
+    `distortion` (k1, k2, p1, p2, k3 as OpenCV's) renders through a lens with that radial
+    and tangential distortion (None: an ideal, rectified pinhole as KITTI's images)."""
 
-    def __init__(self, image_size):
+    def __init__(self, image_size, distortion=None):
         self.image_size = tuple(int(v) for v in image_size)
         h, w = self.image_size
         self.k = intrinsics(self.image_size)
         u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
         pix = np.stack([u.ravel(), v.ravel(), np.ones(h * w)], axis=1)
         d = pix @ np.linalg.inv(self.k).T
+        self.distortion = None if distortion is None else distortion_coefficients(distortion)
+        if self.distortion is not None:
+            import cv2
+
+            # Each pixel of the distorted image looks along its undistorted ray.
+            flat = cv2.undistortPoints(pix[:, None, :2], self.k, self.distortion)[:, 0]
+            d = np.c_[flat, np.ones(len(flat))]
         self.directions = (d / np.linalg.norm(d, axis=1, keepdims=True)).astype(np.float32)
 
     def render(self, scene: RayScene, world, condition, pose, rng, look=None) -> np.ndarray:
@@ -187,8 +214,18 @@ class Camera:
         miss = np.flatnonzero(~hit)
         colour[miss] = shading.sky(dirs[miss], condition)
         idx = np.flatnonzero(hit)
+        forward = pose[:3, 2].astype(np.float32)  # headlights point where the camera does
         colour[idx] = self._shade(
-            scene, world, condition, origin, dirs[idx], t[idx], tri[idx], normals[idx], rng
+            scene,
+            world,
+            condition,
+            origin,
+            dirs[idx],
+            t[idx],
+            tri[idx],
+            normals[idx],
+            rng,
+            forward=forward,
         )
         if look is not None:
             rain = getattr(condition, "rain", 0.0)
@@ -199,7 +236,9 @@ class Camera:
         h, w = self.image_size
         return np.clip(colour, 0.0, 255.0).astype(np.uint8).reshape(h, w, 3)
 
-    def _shade(self, scene, world, condition, origin, dirs, t, tri, normals, rng, bounce=True):
+    def _shade(
+        self, scene, world, condition, origin, dirs, t, tri, normals, rng, bounce=True, forward=None
+    ):
         points = origin + dirs * t[:, None]
         # Face the normals toward the viewer: winding order of the meshes is arbitrary.
         normals = normals * np.where(dot(normals, dirs) > 0, np.float32(-1), np.float32(1))[:, None]
@@ -215,7 +254,13 @@ class Camera:
             lit[facing] = ~blocked
         elif len(facing):
             lit[facing] = 1.0
-        colour = albedo * shading.light(condition, normals, lit)
+        irradiance = shading.light(condition, normals, lit)
+        if getattr(condition, "lights", 0.0):
+            eye = origin if forward is not None else None
+            irradiance = irradiance + shading.artificial_light(
+                world, condition, points, normals, eye, forward
+            )
+        colour = albedo * irradiance
         water = np.flatnonzero(mat == m.WATER)
         if bounce and len(water):
             colour[water] = self._water(scene, world, condition, points[water], dirs[water], rng)
