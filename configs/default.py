@@ -349,6 +349,7 @@ def _data_config(size: str) -> ml_collections.ConfigDict:
         d.image_size = (48, 128)
         d.num_points = 1024
         d.synthetic_sequences = (("00", "urban-loop", 0, 120), ("01", "urban-loop", 1, 120))
+        d.train_sequences = ("00",)
         d.val_sequences = ("01",)
     elif size == "":
         d.image_size = (64, 192)

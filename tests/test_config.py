@@ -63,3 +63,14 @@ def test_demo_default_keeps_its_cpu_recipe():
     c = CONFIG.get_config("")
     assert c.model.bn_momentum == 0.9 and c.model.init == "flax"
     assert c.data.num_negatives == 2 and c.train.loss == "batch_hard"
+
+
+def test_every_size_trains_and_validates_on_sequences_it_generates():
+    """A size that lists its own synthetic towns must train and validate on them only."""
+    from configs import default
+
+    for size in default.SIZES:
+        d = default.get_config(size).data
+        towns = {str(spec[0]) for spec in d.synthetic_sequences}
+        assert set(d.train_sequences) <= towns, (size, d.train_sequences)
+        assert set(d.val_sequences) <= towns, (size, d.val_sequences)
