@@ -104,7 +104,7 @@ def bench(variant: str, db_size: int, frames: int, workdir: str | None) -> dict:
         "total_min_ms": round(1000 * min(total), 2),
         "cpu_min_ms": round(1000 * min(cpu), 2),
         "load": round(os.getloadavg()[0], 1),
-        "target_ms": 100,
+        "target_ms": 50,  # issue 18: under 50 ms a frame at paper size on the idle CPU
     }
 
 
