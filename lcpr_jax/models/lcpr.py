@@ -53,7 +53,7 @@ class LCPRNet(nn.Module):
     vlad_clusters: int = 64
     vlad_output_dim: int = 256
     # Standardise each image per channel over its pixels before the image branch (not in the
-    # paper): a pass at dusk and one at noon then differ less than their exposures do.
+    # paper), so a change of exposure or white balance between passes does not reach it.
     image_standardise: bool = False
     axis_name: str | None = None
     bn_momentum: float = 0.9  # every BatchNorm's running statistics, Flax convention
