@@ -132,8 +132,7 @@ class LCPRNet(nn.Module):
 
         D = len(branches) * vlad_output_dim: the concatenated branch descriptors.
         """
-        raw = self._raw_descriptors(images, points, train)
-        return l2_normalize(jnp.concatenate([raw[name] for name in self.branches], axis=-1))
+        return self._global(self._raw_descriptors(images, points, train))
 
     def branch_descriptors(
         self, images: jax.Array, points: jax.Array, train: bool = False
@@ -148,8 +147,11 @@ class LCPRNet(nn.Module):
         """(global descriptor, branch_descriptors) from one forward pass, so training can add
         a loss on each branch (`train.branch_loss_weight`) at no extra cost."""
         raw = self._raw_descriptors(images, points, train)
-        fused = l2_normalize(jnp.concatenate([raw[name] for name in self.branches], axis=-1))
-        return fused, {name: l2_normalize(v) for name, v in raw.items()}
+        return self._global(raw), {name: l2_normalize(v) for name, v in raw.items()}
+
+    def _global(self, raw: dict[str, jax.Array]) -> jax.Array:
+        """The global descriptor: the branches' raw descriptors concatenated, L2-normalised."""
+        return l2_normalize(jnp.concatenate([raw[name] for name in self.branches], axis=-1))
 
     def _raw_descriptors(self, images, points, train):
         out = {}
