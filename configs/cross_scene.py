@@ -100,7 +100,9 @@ def get_config(variant: str = ""):
     d.augment_point_dropout = 0.1
     d.augment_point_jitter = 0.02
     config.eval.scan_context = True
-    config.eval.verify_top_k = 0  # registration rows are not rivals and cost minutes
+    # "+ verification" rows for LCPR and Scan Context (issue 16's targets are on this table);
+    # registering the top 3 of the ~960 evaluation queries costs a few minutes.
+    config.eval.verify_top_k = 3 if size != "tiny" else 0
     config.eval.min_gap = 50 if size != "tiny" else 10
 
     b = ml_collections.ConfigDict()
@@ -108,15 +110,15 @@ def get_config(variant: str = ""):
     # (database, queries) for split.
     b.columns = tuple(columns)
     # Columns that also report recall at 100 % precision (paper Table III).
-    b.recall_columns = ("waterway",)
+    b.recall_columns = tuple(name for name, *_ in COLUMNS)
     # Extra trained rows (ablations, baselines of configs/default.py), e.g. ("pointnetvlad",).
     b.runs_variants = ()
     config.benchmark = b
     if size == "":
-        # The training budget of every trained row (stated under the table): ~20 minutes
-        # on the shared 2-core CPU at load ~18 (steps 5-10 s; each hard-negative refresh
-        # embeds the 2100 training frames).
-        config.train.max_steps = 100
+        # The training budget of every trained row (stated under the table), the demo's:
+        # 200 steps, hard negatives refreshed every 50 (each refresh embeds the 2100
+        # training frames); LCPR's ~10 minutes on the 2-core CPU.
+        config.train.max_steps = 200
         config.train.eval_every = 50
         config.train.checkpoint_every = 50
         config.train.mining_every = 50

@@ -187,7 +187,7 @@ def test_budget_text_states_steps_batch_and_augmentation():
     from lcpr_jax.experiments.cross_scene import budget_text
 
     text = budget_text(_config())
-    assert "100 steps, batch 8 tuples of 4" in text
+    assert "200 steps, batch 8 tuples of 4" in text
     assert "hard negatives (refreshed every 50 steps" in text
     assert "crop-resize 0.1" in text and "dropout 0.1" in text
     assert "07, 08, 09, 12, 10->11" in text
