@@ -19,13 +19,22 @@ def resize_image(image: np.ndarray, image_size) -> np.ndarray:
     return cv2.resize(image, (width, height), interpolation=interp)
 
 
-def clean_points(points: np.ndarray, max_range: float = 0.0) -> np.ndarray:
-    """x, y, z float32 `[n, 3]` with non-finite rows (and rows beyond max_range) removed."""
+def _kept_rows(points: np.ndarray, max_range: float):
+    """(x, y, z float32 `[n, 3]`, possibly a view of `points`; the boolean rows to keep, or
+    None when every row is kept)."""
     xyz = np.asarray(points, np.float32)[:, :3]
-    keep = np.isfinite(xyz).all(axis=1)
+    # Column by column: `np.isfinite(xyz).all(axis=1)` reduces over a length-3 axis of a
+    # strided view, ~15x slower (2-6 ms of a 120 000-point scan, most of a frame's preprocess).
+    keep = np.isfinite(xyz[:, 0]) & np.isfinite(xyz[:, 1]) & np.isfinite(xyz[:, 2])
     if max_range > 0:
         keep &= np.einsum("ij,ij->i", xyz, xyz) <= max_range * max_range
-    return xyz[keep]
+    return xyz, None if keep.all() else keep
+
+
+def clean_points(points: np.ndarray, max_range: float = 0.0) -> np.ndarray:
+    """x, y, z float32 `[n, 3]` with non-finite rows (and rows beyond max_range) removed."""
+    xyz, keep = _kept_rows(points, max_range)
+    return xyz.copy() if keep is None else xyz[keep]
 
 
 # The resampling seed of every online frame (loop detector, export): the same scan always
@@ -45,7 +54,9 @@ def resample_points(
 
     Raises ValueError when no finite point is left (callers name the file).
     """
-    xyz = clean_points(points, max_range)
+    xyz, keep = _kept_rows(points, max_range)
+    if keep is not None:  # else all rows: no copy of the scan (the rows picked are copied)
+        xyz = xyz[keep]
     if len(xyz) == 0:
         raise ValueError("no finite point left")
     replace = len(xyz) < num_points

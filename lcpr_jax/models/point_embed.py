@@ -5,10 +5,11 @@ from collections.abc import Sequence
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
+from jax import lax
 
 from lcpr_jax.models.init import layer_init
 from lcpr_jax.ops import farthest_point_sample, gather_points, knn_indices
-from lcpr_jax.ops.matmul import dense_dot_general
+from lcpr_jax.ops.matmul import dense_dot_general, rows_matmul
 
 
 class SampleAndGroup(nn.Module):
@@ -17,7 +18,8 @@ class SampleAndGroup(nn.Module):
     The first Dense is linear in its input, so W [f_q - f_s; p_q - p_s] equals
     (W [f; p])_q - (W [f; p])_s: it is applied to the N input points before the
     gather instead of to the S * k neighbours (same numbers up to rounding; the
-    PyTorch reference in tests/reference computes it the plain way).
+    PyTorch reference in tests/reference computes it the plain way). In eval mode each
+    BatchNorm is folded into its Dense (`_folded_eval`; training runs the plain code).
     """
 
     num_centres: int
@@ -36,28 +38,84 @@ class SampleAndGroup(nn.Module):
         nbr_idx = knn_indices(centres, xyz, self.num_neighbours)  # [B, S, k]
         # Kernel rows: features first, then coordinates, as the concatenated input.
         fan_in = features.shape[-1] + 3
-        projected = nn.Dense(
-            self.dims[0],
-            use_bias=False,
-            dot_general=dense_dot_general,
-            name="fc0",
-            **layer_init(self.init_scheme, fan_in),
-        )(jnp.concatenate([features, xyz], axis=-1))  # [B, N, dims[0]]
-        h = gather_points(projected, nbr_idx) - gather_points(projected, centre_idx)[:, :, None, :]
-        for i, dim in enumerate(self.dims):
-            if i > 0:
-                init = layer_init(self.init_scheme, self.dims[i - 1])
-                h = nn.Dense(
-                    dim, use_bias=False, dot_general=dense_dot_general, name=f"fc{i}", **init
-                )(h)
-            h = nn.BatchNorm(
+        inputs = jnp.concatenate([features, xyz], axis=-1)  # [B, N, C + 3]
+        denses = [
+            nn.Dense(
+                dim,
+                use_bias=False,
+                dot_general=dense_dot_general,
+                name=f"fc{i}",
+                **layer_init(self.init_scheme, self.dims[i - 1] if i else fan_in),
+            )
+            for i, dim in enumerate(self.dims)
+        ]
+        bns = [
+            nn.BatchNorm(
                 use_running_average=not train,
                 momentum=self.bn_momentum,
                 axis_name=self.axis_name,
                 name=f"bn{i}",
-            )(h)
-            h = nn.relu(h)
+            )
+            for i in range(len(self.dims))
+        ]
+        if not train and not self.is_initializing():
+            return centres, _folded_eval(inputs, nbr_idx, centre_idx, denses, bns)
+        projected = denses[0](inputs)  # [B, N, dims[0]]
+        h = gather_points(projected, nbr_idx) - gather_points(projected, centre_idx)[:, :, None, :]
+        for i, (dense, bn) in enumerate(zip(denses, bns, strict=True)):
+            if i > 0:
+                h = dense(h)
+            h = nn.relu(bn(h))
         return centres, jnp.max(h, axis=2)
+
+
+def fold_batch_norm(kernel: jax.Array, bn: nn.BatchNorm) -> tuple[jax.Array, jax.Array]:
+    """An eval-mode BatchNorm after a bias-free Dense as (kernel * a, b): `bn(x @ kernel)`
+    equals `x @ (kernel * a) + b` up to rounding, with `a = scale / sqrt(var + eps)` and
+    `b = bias - mean * a` from `bn`'s variables (bound; read, not called)."""
+    v = bn.variables
+    a = lax.rsqrt(v["batch_stats"]["var"] + bn.epsilon) * v["params"]["scale"]
+    return kernel * a, v["params"]["bias"] - v["batch_stats"]["mean"] * a
+
+
+def _folded_eval(inputs, nbr_idx, centre_idx, denses, bns):
+    """SampleAndGroup's MLPs and max in eval mode, each BatchNorm folded into its Dense.
+
+    The same function as the train-mode code with running statistics, up to rounding (the
+    parity tests compare it with the PyTorch reference). With the last BatchNorm's slope in
+    the kernel, `max_k relu(z_k + b) = relu(max_k z_k + b)` (adding b and ReLU are monotone),
+    so the last offset and ReLU run on `[B, S, C]`, not on the `[B, S, k, C]` neighbourhood,
+    and the neighbourhood's element-wise work before each product shrinks to an add and a
+    ReLU. Paper size, batch 1, side by side on the shared CPU: ~10 % less CPU time a forward.
+    """
+    folded = [
+        fold_batch_norm(d.variables["params"]["kernel"], bn)
+        for d, bn in zip(denses, bns, strict=True)
+    ]
+    kernels, offsets = [k for k, _ in folded], [b for _, b in folded]
+    projected = rows_matmul(inputs, kernels[0])  # [B, N, dims[0]]
+    h = gather_points(projected, nbr_idx) - gather_points(projected, centre_idx)[:, :, None, :]
+    for i in range(1, len(kernels)):
+        h = rows_matmul(nn.relu(h + offsets[i - 1]), kernels[i])
+    return nn.relu(max_by_halves(h, axis=2) + offsets[-1])
+
+
+def max_by_halves(x: jax.Array, axis: int) -> jax.Array:
+    """`jnp.max(x, axis)` as element-wise maxima of halves (the same numbers).
+
+    A reduce right after a product makes XLA's CPU backend fuse both into one YNNPACK
+    kernel, which ran the point stages' products ~20 % slower at batch 1 than a product
+    alone; element-wise maxima leave the product on its own.
+    """
+    while x.shape[axis] > 1:
+        n = x.shape[axis]
+        half = lax.slice_in_dim(x, 0, n // 2, axis=axis)
+        rest = lax.slice_in_dim(x, n // 2, 2 * (n // 2), axis=axis)
+        top = jnp.maximum(half, rest)
+        if n % 2:
+            top = jnp.concatenate([top, lax.slice_in_dim(x, n - 1, n, axis=axis)], axis=axis)
+        x = top
+    return jnp.squeeze(x, axis)
 
 
 class PointEmbed(nn.Module):
