@@ -6,6 +6,12 @@ The input is a KITTI-sized frame (1241 x 376 RGB image, 120 000-point scan). The
 weights are random (timing does not depend on their values), drawn from the shapes of
 `model.init` so no initialiser has to compile; `--workdir DIR` uses a trained checkpoint.
 Prints a table and one JSON line.
+
+Where a paper-size frame's time goes (issue 18): the forward (its batch-1 profile is in
+`bench/bench_model.py`'s docstring; compare checkouts with `bench/compare_forward.py`), then
+the preprocessing: the image resize ~1.3 ms and the scan's resampling, 0.45 ms for 120 000
+points since the finiteness check runs column by column (4 ms before), then the search,
+one matrix-vector product over the database (~3.5 ms idle for 10 000 x 768).
 """
 
 from __future__ import annotations

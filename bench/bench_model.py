@@ -37,6 +37,26 @@ Profile of the JAX training step (paper size, batch 16, jax 0.10.2 on the 2-core
   frames/s, PyTorch with cached indices 0.37 (1.60x), 0.36 of JAX's matmul peak in the run;
   forward b16 2.33x, b1 10x (PyTorch's two threads lose most under load: take idle figures
   before trusting these ratios).
+
+Profile of the eval forward at batch 1 (the online loop detector's case; paper size, the same
+kind of trace, machine shared at load 6-7, so durations are inflated and only shares count):
+- The two point stages were half the traced op time (stage 1 ~30 ms, stage 0 ~21 of ~95 ms
+  summed over ops). Each stage's grouped product was one YNNPACK fusion: the element-wise
+  work on the gathered `[B, S, k, C]` neighbourhood (subtract, BatchNorm, ReLU), the product,
+  BatchNorm + ReLU and the max over k; that kernel ran at 50-80 GFLOP/s of CPU time where
+  the same product alone ran at ~105. FPS + kNN of both stages: 5.7 ms CPU (FPS 8192 -> 512
+  2.1 ms); the two encoders and the interaction stage ~25 % of the op time, the three
+  NeXtVLADs ~8 %, IRFFN ~5 %, the image branch's convolutions ~1 %.
+- Eval mode now folds each point-stage BatchNorm into its Dense, adds the last offset and
+  applies ReLU after the max over k (exact: both are monotone) and takes that max as
+  element-wise maxima of halves, which leaves the product a YNNPACK kernel of its own:
+  the stages' traced time went 51 -> 26 ms, the whole forward's minimum CPU time 85-93 ->
+  77-81 ms at batch 1 and 1777 -> 1554 ms at batch 16 (`bench/compare_forward.py`,
+  alternated in one process, load 7-8); descriptors differ by < 1e-7.
+- Tried without gain: XLA options per compile (`xla_cpu_experimental_ynn_fusion_type` empty
+  runs the stage products 25 % faster but FPS 5x slower; INDIVIDUAL_DOT, a 512-bit vector
+  width, the concurrency scheduler: within noise), NeXtVLAD's bn_logits folded with its
+  softmax maximum by halves, a stage split in halves for the two cores.
 """
 
 import argparse
@@ -320,7 +340,12 @@ def main():
     parser.add_argument("--config", default="configs/default.py:paper")
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--batches", default="1,16")
-    parser.add_argument("--train_batch", type=int, default=16)
+    parser.add_argument(
+        "--train_batch",
+        type=int,
+        default=16,
+        help="frames of the training-step case; 0: no such case",
+    )
     parser.add_argument(
         "--torch_compile",
         action="store_true",
@@ -341,8 +366,9 @@ def main():
         rows, gflop = forward_case(model, variables, ref, images, points, b, args, cfg)
         cases.append((f"forward b{b}", rows, b, gflop))
     b = args.train_batch
-    rows, gflop = train_case(model, variables, cfg, images, points, b, args)
-    cases.append((f"train b{b}", rows, b, gflop))
+    if b > 0:
+        rows, gflop = train_case(model, variables, cfg, images, points, b, args)
+        cases.append((f"train b{b}", rows, b, gflop))
     peaks_after = matmul_peaks()
     peak = {name: statistics.mean([peaks_before[name], peaks_after[name]]) for name in peaks_before}
 
