@@ -429,6 +429,11 @@ def _eval_config() -> ml_collections.ConfigDict:
     # rejects a pair whose Scan Context distance is above it before any ICP (0: off).
     e.verify_stop_fitness = 0.5
     e.verify_max_sc_distance = 0.0
+    # Accepted candidates rank by 1 - fitness + verify_translation_weight per metre of the
+    # registered translation (verify.loop_distance; 0: by fitness alone): of two fitting
+    # frames the nearer is the surer loop (the lane-offset town's false loops were frames
+    # 5-6 m away, registered correctly).
+    e.verify_translation_weight = 0.03
     e.sequence_length = 0
     return e
 

@@ -43,8 +43,10 @@ class LoopDetector:
 
     threshold None: every best match is returned (the caller thresholds `distance`).
     verify_top_k > 0: the best verify_top_k candidates are registered to the frame's scan
-    (evaluation/verify.py) and the one of highest fitness at least `min_fitness` is returned
-    with `T_match_query`; the descriptor threshold is then not used (the fitness decides).
+    (evaluation/verify.py) and, of those with fitness at least `min_fitness`, the one of
+    lowest verify.loop_distance (1 - fitness + `translation_weight` per metre of registered
+    translation; 0: highest fitness) is returned with `T_match_query`; the descriptor
+    threshold is then not used (the fitness decides).
     Candidates are registered in distance order and the first reaching `stop_fitness`
     (default verify.DEFAULT_STOP_FITNESS; None: none) ends the search; `max_sc_distance`
     rejects a candidate whose Scan Context distance is above it before any ICP.
@@ -65,6 +67,7 @@ class LoopDetector:
         voxel: float | None = None,
         stop_fitness: float | None = verify.DEFAULT_STOP_FITNESS,
         max_sc_distance: float | None = None,
+        translation_weight: float = verify.DEFAULT_TRANSLATION_WEIGHT,
     ):
         from lcpr_jax.embed import make_forward
 
@@ -73,6 +76,7 @@ class LoopDetector:
         self.voxel = verify.DEFAULT_VOXEL if voxel is None else float(voxel)
         self.stop_fitness = float(stop_fitness) if stop_fitness else None  # None, 0: all
         self.max_sc_distance = float(max_sc_distance) if max_sc_distance else None
+        self.translation_weight = float(translation_weight or 0.0)
         self._prepared = None  # PreparedFrames over _scans (evaluation/online_loops.py)
         self.sequence_length = max(int(sequence_length), 1)
         self._scans = []  # downsampled scans with normals, when verifying
@@ -95,7 +99,7 @@ class LoopDetector:
     def from_variables(cls, config, variables, threshold=None, min_gap: int = 50, **options):
         """A detector for `config` (model + data sections) and already loaded variables;
         `options`: verify_top_k, min_fitness, sequence_length, voxel, stop_fitness,
-        max_sc_distance (see the class)."""
+        max_sc_distance, translation_weight (see the class)."""
         from lcpr_jax.models import build_model
 
         model = build_model(config.model)

@@ -7,6 +7,7 @@ import sys
 
 import numpy as np
 
+from lcpr_jax.errors import ConfigError
 from lcpr_jax.evaluation import sequence, verify
 from lcpr_jax.evaluation.verified_search import (
     ScanIndex,
@@ -80,11 +81,21 @@ def _verified(neighbours: Neighbours, caches, scans: dict, s, protocol: str, e) 
 
 
 def verify_options(e) -> dict:
-    """stop_fitness and max_sc_distance of verify_neighbours from an eval section: a missing
-    key (a run saved before they existed) takes verify.py's default, 0 turns it off."""
+    """stop_fitness, max_sc_distance and translation_weight of verify_neighbours from an eval
+    section: a missing key (a run saved before they existed) takes verify.py's default; 0
+    turns the first two off and ranks by fitness alone."""
     stop = float(e.get("verify_stop_fitness", verify.DEFAULT_STOP_FITNESS) or 0.0)
     max_sc = float(e.get("verify_max_sc_distance", verify.DEFAULT_MAX_SC_DISTANCE or 0.0) or 0.0)
-    return {"stop_fitness": stop if stop > 0 else None, "max_sc_distance": max_sc or None}
+    weight = float(e.get("verify_translation_weight", verify.DEFAULT_TRANSLATION_WEIGHT) or 0.0)
+    if weight < 0:
+        raise ConfigError(
+            f"eval.verify_translation_weight={weight}: expected a weight per metre >= 0"
+        )
+    return {
+        "stop_fitness": stop if stop > 0 else None,
+        "max_sc_distance": max_sc or None,
+        "translation_weight": weight,
+    }
 
 
 def _sequence(matrix_of, caches, s, protocol: str, e):

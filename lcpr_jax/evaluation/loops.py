@@ -6,7 +6,8 @@
 The run's checkpoint describes every cached frame; each frame's top candidates at least
 eval.min_gap frames older (sequence means when eval.sequence_length > 1) are registered to it
 in the descriptor's order until one reaches eval.verify_stop_fitness, and the best one
-passing eval.verify_fitness becomes an edge match -> query (what LoopDetector.add returns,
+passing eval.verify_fitness (lowest verify.loop_distance, eval.verify_translation_weight)
+becomes an edge match -> query (what LoopDetector.add returns,
 frame by frame, on the same inputs).
 """
 
@@ -67,6 +68,7 @@ def loops_from_descriptors(descriptors, scans, options: dict) -> list[Loop]:
         options["voxel"],
         options["stop_fitness"],
         options["max_sc_distance"],
+        options["translation_weight"],
     )
     loops = []
     for q in np.flatnonzero(np.isfinite(out.neighbours.distances[:, 0])):

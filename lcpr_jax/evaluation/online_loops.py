@@ -1,7 +1,8 @@
 """The loop detector's answer for its newest frames: the best earlier candidate by descriptor
 distance (the sequence mean when sequence_length > 1), then, when verifying, the registered
-candidate of highest fitness (candidates registered in the descriptor's order until one
-reaches the detector's stop_fitness)."""
+candidate of lowest verified distance (verify.loop_distance: fitness and registered
+translation; candidates registered in the descriptor's order until one reaches the
+detector's stop_fitness)."""
 
 from __future__ import annotations
 
@@ -54,15 +55,16 @@ def closure(detector) -> Loop | None:
     )
     best = None
     for cand, result in zip(cands, results, strict=True):
-        if (
-            result is not None
-            and result.fitness >= detector.min_fitness
-            and (best is None or result.fitness > best[1].fitness)
-        ):
-            best = (cand, result)
+        if result is None or result.fitness < detector.min_fitness:
+            continue
+        score = verify.loop_distance(
+            result.fitness, result.T_candidate_query, detector.translation_weight
+        )
+        if best is None or score < best[0]:
+            best = (score, cand, result)
     if best is None:
         return None
-    match, result = best
+    _, match, result = best
     info = verify.information_matrix(query, frames[match], result.T_candidate_query)
     return Loop(
         query_index,

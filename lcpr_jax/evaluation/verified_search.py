@@ -1,9 +1,11 @@
 """Verified search: each query's top-k candidates registered (evaluation/verify.py), accepted
-ones reranked by fitness, and the relative pose error of the accepted true loops.
+ones reranked by their verified distance, and the relative pose error of the accepted true
+loops.
 
-The verified score of a query is 1 - fitness of its best accepted candidate; a query with no
-accepted candidate has distance inf and is a loop at no threshold, so the PR curve runs over
-what a pose-graph back end would receive.
+The verified distance of a candidate is 1 - fitness + translation_weight * |registered
+translation| (verify.loop_distance); a query's is that of its best accepted candidate; a
+query with no accepted candidate has distance inf and is a loop at no threshold, so the PR
+curve runs over what a pose-graph back end would receive.
 """
 
 from __future__ import annotations
@@ -69,8 +71,8 @@ class ScanIndex:
 class Verified:
     """verify_neighbours' answer for Q queries.
 
-    neighbours: the search reranked: accepted candidates by fitness first (distance
-      1 - fitness), then the others in their order (distance inf).
+    neighbours: the search reranked: accepted candidates first, by verified distance
+      (verify.loop_distance), then the others in their order (distance inf).
     transforms: float64 `[Q, 4, 4]` T_match_query of the new top-1, NaN when not accepted.
     fitness, inlier_rmse: float64 `[Q]` of the new top-1 (NaN when not registered).
     information: float64 `[Q, 6, 6]` of the new top-1 (Open3D order).
@@ -153,9 +155,11 @@ def verify_neighbours(
     voxel: float = verify.DEFAULT_VOXEL,
     stop_fitness: float | None = verify.DEFAULT_STOP_FITNESS,
     max_sc_distance: float | None = None,
+    translation_weight: float = verify.DEFAULT_TRANSLATION_WEIGHT,
 ) -> Verified:
     """Registers each query to its first `top_k` candidates (see module docstring), in the
-    descriptor's order until one reaches `stop_fitness` (register_candidates)."""
+    descriptor's order until one reaches `stop_fitness` (register_candidates), and ranks the
+    accepted ones by verify.loop_distance with `translation_weight`."""
     q_num, k_all = neighbours.indices.shape
     idx = neighbours.indices.copy()
     dist = np.full(idx.shape, np.inf)
@@ -187,14 +191,17 @@ def verify_neighbours(
         scans = [db_frames[c] for c in cands]
         t1 = time.perf_counter()
         results = register_candidates(query, scans, min_fitness, stop_fitness, max_sc_distance)
-        done = [i for i in range(len(cands)) if results[i] is not None]
-        # Stable: equal fitness keeps the descriptor's order.
-        order = sorted(done, key=lambda i: -results[i].fitness)
-        accepted = [i for i in order if results[i].fitness >= min_fitness]
-        rest = [i for i in range(len(cands)) if i not in accepted]
+        scores = {
+            i: verify.loop_distance(r.fitness, r.T_candidate_query, translation_weight)
+            for i, r in enumerate(results)
+            if r is not None and r.fitness >= min_fitness
+        }
+        # Stable: equal distances keep the descriptor's order.
+        accepted = sorted(scores, key=scores.__getitem__)
+        rest = [i for i in range(len(cands)) if i not in scores]
         new = [cands[i] for i in accepted + rest]
         idx[q, : len(new)] = new
-        dist[q, : len(accepted)] = [1.0 - results[i].fitness for i in accepted]
+        dist[q, : len(accepted)] = [scores[i] for i in accepted]
         best = results[(accepted + rest)[0]]
         fitness[q], rmse[q] = best.fitness, best.inlier_rmse
         if accepted:

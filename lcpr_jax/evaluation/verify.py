@@ -36,6 +36,14 @@ DEFAULT_FITNESS = 0.3
 # from 0.980 to 0.956: a neighbour 5-6 m away (a false positive at d_pos = 5 m) reaches 0.4
 # before the nearer frame behind it is tried; at 0.5 the rows equal registering all top k.
 DEFAULT_STOP_FITNESS = 0.5
+# The verified distance of an accepted candidate (what ranks loops and thresholds the PR curve)
+# is 1 - fitness + TRANSLATION_WEIGHT * |registered translation| in metres: of two scans that
+# fit alike, the one the registration puts nearer is the surer loop. Lane-offset town 12
+# (second pass 3.5 m aside): every false loop accepted at weight 0 was a correct registration
+# of a frame 5.0-6.0 m away (pose error 0.04-0.10 m, fitness 0.31-0.46 against 0.30-0.60 for
+# pairs within 5 m); they led the true ones, so recall at 100 % precision stopped at 0.450.
+# Weights of 0.02-0.05 a metre raised it on every town tried (README "Loop closures").
+DEFAULT_TRANSLATION_WEIGHT = 0.03  # per metre; 0: rank by fitness alone
 # Reject a pair before any ICP when its Scan Context distance is above this (None: never).
 DEFAULT_MAX_SC_DISTANCE = None
 DEFAULT_VOXEL = 0.6  # metres, the verification cache's grid
@@ -234,6 +242,15 @@ def register(
         inlier_rmse=float(result.inlier_rmse),
         information=info,
     )
+
+
+def loop_distance(
+    fitness: float, T_candidate_query, translation_weight: float = DEFAULT_TRANSLATION_WEIGHT
+) -> float:
+    """The verified distance of a registered candidate: 1 - fitness plus `translation_weight`
+    times the length (metres) of T_candidate_query's translation; lower is a surer loop."""
+    T = np.asarray(T_candidate_query, np.float64)
+    return float(1.0 - fitness + float(translation_weight) * np.linalg.norm(T[:3, 3]))
 
 
 def information_matrix(query, candidate, T, fitness_distance: float = FITNESS_DISTANCE):
