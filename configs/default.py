@@ -434,6 +434,9 @@ def _eval_config() -> ml_collections.ConfigDict:
     # frames the nearer is the surer loop (the lane-offset town's false loops were frames
     # 5-6 m away, registered correctly).
     e.verify_translation_weight = 0.03
+    # > 0 rejects a registration whose inliers barely pin the weakest horizontal direction
+    # (verify.horizontal_constraint; 0.03 helped town 02's R@100%P but cut its Recall@1: off).
+    e.verify_min_constraint = 0.0
     e.sequence_length = 0
     return e
 

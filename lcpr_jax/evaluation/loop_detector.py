@@ -49,7 +49,8 @@ class LoopDetector:
     threshold is then not used (the fitness decides).
     Candidates are registered in distance order and the first reaching `stop_fitness`
     (default verify.DEFAULT_STOP_FITNESS; None: none) ends the search; `max_sc_distance`
-    rejects a candidate whose Scan Context distance is above it before any ICP.
+    rejects a candidate whose Scan Context distance is above it before any ICP;
+    `min_constraint` one whose registration may slide (verify.horizontal_constraint).
     sequence_length L > 1: distances are means over L-frame diagonals (evaluation/sequence.py),
     so `add` answers for frame len(self) - L, L - 1 frames late.
     """
@@ -68,6 +69,7 @@ class LoopDetector:
         stop_fitness: float | None = verify.DEFAULT_STOP_FITNESS,
         max_sc_distance: float | None = None,
         translation_weight: float = verify.DEFAULT_TRANSLATION_WEIGHT,
+        min_constraint: float | None = verify.DEFAULT_MIN_CONSTRAINT,
     ):
         from lcpr_jax.embed import make_forward
 
@@ -77,6 +79,7 @@ class LoopDetector:
         self.stop_fitness = float(stop_fitness) if stop_fitness else None  # None, 0: all
         self.max_sc_distance = float(max_sc_distance) if max_sc_distance else None
         self.translation_weight = float(translation_weight or 0.0)
+        self.min_constraint = float(min_constraint) if min_constraint else None
         self._prepared = None  # PreparedFrames over _scans (evaluation/online_loops.py)
         self.sequence_length = max(int(sequence_length), 1)
         self._scans = []  # downsampled scans with normals, when verifying
@@ -99,7 +102,7 @@ class LoopDetector:
     def from_variables(cls, config, variables, threshold=None, min_gap: int = 50, **options):
         """A detector for `config` (model + data sections) and already loaded variables;
         `options`: verify_top_k, min_fitness, sequence_length, voxel, stop_fitness,
-        max_sc_distance, translation_weight (see the class)."""
+        max_sc_distance, translation_weight, min_constraint (see the class)."""
         from lcpr_jax.models import build_model
 
         model = build_model(config.model)

@@ -81,9 +81,10 @@ def _verified(neighbours: Neighbours, caches, scans: dict, s, protocol: str, e) 
 
 
 def verify_options(e) -> dict:
-    """stop_fitness, max_sc_distance and translation_weight of verify_neighbours from an eval
-    section: a missing key (a run saved before they existed) takes verify.py's default; 0
-    turns the first two off and ranks by fitness alone."""
+    """stop_fitness, max_sc_distance, translation_weight and min_constraint of
+    verify_neighbours from an eval section: a missing key (a run saved before they existed)
+    takes verify.py's default; 0 turns stop_fitness, max_sc_distance and min_constraint off
+    and ranks by fitness alone."""
     stop = float(e.get("verify_stop_fitness", verify.DEFAULT_STOP_FITNESS) or 0.0)
     max_sc = float(e.get("verify_max_sc_distance", verify.DEFAULT_MAX_SC_DISTANCE or 0.0) or 0.0)
     weight = float(e.get("verify_translation_weight", verify.DEFAULT_TRANSLATION_WEIGHT) or 0.0)
@@ -91,7 +92,11 @@ def verify_options(e) -> dict:
         raise ConfigError(
             f"eval.verify_translation_weight={weight}: expected a weight per metre >= 0"
         )
+    min_constraint = float(
+        e.get("verify_min_constraint", verify.DEFAULT_MIN_CONSTRAINT or 0.0) or 0.0
+    )
     return {
+        "min_constraint": min_constraint or None,
         "stop_fitness": stop if stop > 0 else None,
         "max_sc_distance": max_sc or None,
         "translation_weight": weight,

@@ -69,6 +69,7 @@ def loops_from_descriptors(descriptors, scans, options: dict) -> list[Loop]:
         options["stop_fitness"],
         options["max_sc_distance"],
         options["translation_weight"],
+        options["min_constraint"],
     )
     loops = []
     for q in np.flatnonzero(np.isfinite(out.neighbours.distances[:, 0])):

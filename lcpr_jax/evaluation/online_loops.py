@@ -52,6 +52,7 @@ def closure(detector) -> Loop | None:
         detector.min_fitness,
         detector.stop_fitness,
         detector.max_sc_distance,
+        detector.min_constraint,
     )
     best = None
     for cand, result in zip(cands, results, strict=True):

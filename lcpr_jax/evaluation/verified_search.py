@@ -127,6 +127,7 @@ def register_candidates(
     min_fitness: float,
     stop_fitness: float | None = verify.DEFAULT_STOP_FITNESS,
     max_sc_distance: float | None = None,
+    min_constraint: float | None = verify.DEFAULT_MIN_CONSTRAINT,
 ) -> list:
     """Registrations of `query` to each PreparedScan of `candidates` in order (information
     matrices left NaN), stopping after the first whose fitness reaches `stop_fitness` (None:
@@ -140,6 +141,7 @@ def register_candidates(
             min_fitness=min_fitness,
             max_sc_distance=max_sc_distance,
             information=False,
+            min_constraint=min_constraint,
         )
         if stop_fitness is not None and results[i].fitness >= stop_fitness:
             break
@@ -156,10 +158,12 @@ def verify_neighbours(
     stop_fitness: float | None = verify.DEFAULT_STOP_FITNESS,
     max_sc_distance: float | None = None,
     translation_weight: float = verify.DEFAULT_TRANSLATION_WEIGHT,
+    min_constraint: float | None = verify.DEFAULT_MIN_CONSTRAINT,
 ) -> Verified:
     """Registers each query to its first `top_k` candidates (see module docstring), in the
     descriptor's order until one reaches `stop_fitness` (register_candidates), and ranks the
-    accepted ones by verify.loop_distance with `translation_weight`."""
+    accepted ones by verify.loop_distance with `translation_weight`; `min_constraint`
+    rejects degenerate registrations (verify.register)."""
     q_num, k_all = neighbours.indices.shape
     idx = neighbours.indices.copy()
     dist = np.full(idx.shape, np.inf)
@@ -190,7 +194,9 @@ def verify_neighbours(
         query = q_frames[q]
         scans = [db_frames[c] for c in cands]
         t1 = time.perf_counter()
-        results = register_candidates(query, scans, min_fitness, stop_fitness, max_sc_distance)
+        results = register_candidates(
+            query, scans, min_fitness, stop_fitness, max_sc_distance, min_constraint
+        )
         scores = {
             i: verify.loop_distance(r.fitness, r.T_candidate_query, translation_weight)
             for i, r in enumerate(results)

@@ -44,6 +44,13 @@ DEFAULT_STOP_FITNESS = 0.5
 # pairs within 5 m); they led the true ones, so recall at 100 % precision stopped at 0.450.
 # Weights of 0.02-0.05 a metre raised it on every town tried (README "Loop closures").
 DEFAULT_TRANSLATION_WEIGHT = 0.03  # per metre; 0: rank by fitness alone
+# Reject an accepted pair whose weakest horizontal constraint (horizontal_constraint) is
+# below this (None: never). Town 02: true loops 0.054 / 0.138 (5th percentile / median); the
+# false loops left after the translation weight (ICP slid 2.8-6.6 m along a straight street)
+# 0.012-0.028. 0.03 raised LCPR + verification's R@100%P there from 0.728 to 0.782 and
+# Scan Context's from 0.891 to 0.901 (lane offset 0.603 -> 0.629) but cut LCPR's Recall@1 on
+# 02 from 0.822 to 0.807, so it is off by default (eval.verify_min_constraint).
+DEFAULT_MIN_CONSTRAINT = None
 # Reject a pair before any ICP when its Scan Context distance is above this (None: never).
 DEFAULT_MAX_SC_DISTANCE = None
 DEFAULT_VOXEL = 0.6  # metres, the verification cache's grid
@@ -68,12 +75,15 @@ class Registration:
     inlier_rmse: metres, over those points.
     information: float64 `[6, 6]` (Open3D order: rotation x, y, z then translation x, y, z),
       from the inlier correspondences; what a pose-graph edge weighs the loop with.
+    constraint: horizontal_constraint of the result (NaN when register was not asked for
+      min_constraint).
     """
 
     T_candidate_query: np.ndarray
     fitness: float
     inlier_rmse: float
     information: np.ndarray
+    constraint: float = float("nan")
 
 
 def yaw_matrix(yaw: float) -> np.ndarray:
@@ -185,6 +195,7 @@ def register(
     min_fitness: float | None = None,
     max_sc_distance: float | None = None,
     information: bool = True,
+    min_constraint: float | None = None,
 ) -> Registration:
     """Registers `query` to `candidate`.
 
@@ -204,6 +215,9 @@ def register(
       max_sc_distance: when set, a pair whose Scan Context distance is above it is rejected
         before any ICP (fitness 0, NaN information).
       information: False leaves the information matrix NaN (see information_matrix).
+      min_constraint: when set, a candidate passing min_fitness whose horizontal_constraint
+        is below it (ICP free to slide along a straight street) is returned with fitness 0
+        (rejected) and its constraint.
     """
     o3d = import_open3d("geometric verification (registration of scans)")
 
@@ -233,15 +247,42 @@ def register(
     T = T.transformation
     result = reg.evaluate_registration(src.structure, tgt.cloud, fitness_distance, T)
     accepted = min_fitness is None or result.fitness >= min_fitness
+    fitness, constraint = float(result.fitness), float("nan")
+    if min_constraint is not None and accepted:
+        constraint = horizontal_constraint(src, tgt, T, fitness_distance)
+        if constraint < min_constraint:
+            fitness, accepted = 0.0, False
     info = no_info
     if information and accepted:
         info = information_matrix(src, tgt, T, fitness_distance)
     return Registration(
         T_candidate_query=np.array(T, np.float64),
-        fitness=float(result.fitness),
+        fitness=fitness,
         inlier_rmse=float(result.inlier_rmse),
         information=info,
+        constraint=constraint,
     )
+
+
+def horizontal_constraint(
+    query: PreparedScan, candidate: PreparedScan, T, fitness_distance: float = FITNESS_DISTANCE
+) -> float:
+    """How well the inliers pin the weakest horizontal direction: the smallest eigenvalue of
+    sum n_xy n_xy^T over the candidate normals n of the query's structure points within
+    `fitness_distance` under T_candidate_query `T`, divided by the number of those structure
+    points (at most the fitness; near 0 when all matched surfaces run one way, as the walls
+    of a straight street do, so point-to-plane ICP may slide along it)."""
+    from scipy.spatial import cKDTree
+
+    T = np.asarray(T, np.float64)
+    points = np.asarray(query.structure.points) @ T[:3, :3].T + T[:3, 3]
+    if not len(points):
+        return 0.0
+    dist, idx = cKDTree(np.asarray(candidate.cloud.points)).query(
+        points, distance_upper_bound=fitness_distance
+    )
+    normals = np.asarray(candidate.cloud.normals)[idx[np.isfinite(dist)]][:, :2]
+    return float(np.linalg.eigvalsh(normals.T @ normals)[0] / len(points))
 
 
 def loop_distance(

@@ -1,12 +1,14 @@
 """The verified distance (verify.loop_distance): of two frames of one place that both fit, the
 one the registration puts nearer ranks first unless the weight is 0; in the offline search,
-the loop detector and from an eval section."""
+the loop detector and from an eval section; and the opt-in rejection of registrations free
+to slide along a straight street (verify.horizontal_constraint)."""
 
 import ml_collections
 import numpy as np
 import pytest
 
 from configs.default import get_config
+from lcpr_jax.data.verify_cache import downsample_with_normals
 from lcpr_jax.errors import ConfigError
 from lcpr_jax.evaluation import verify
 from lcpr_jax.evaluation.loop_detector import LoopDetector
@@ -96,3 +98,36 @@ def test_eval_section_weight_default_off_and_bad_value():
     e.verify_translation_weight = -0.1
     with pytest.raises(ConfigError, match="verify_translation_weight=-0.1"):
         verify_options(e)
+
+
+def _corridor(seed: int) -> np.ndarray:
+    """World points of a straight street: ground and two long walls along x, nothing across."""
+    rng = np.random.default_rng(seed)
+    ground = np.c_[rng.uniform(-60, 60, (12000, 2)) * [1, 0.1], np.full(12000, -1.7)]
+    walls = [
+        np.c_[rng.uniform(-60, 60, 6000), np.full(6000, side), rng.uniform(-1.7, 4, 6000)]
+        for side in (-6.0, 6.0)
+    ]
+    return np.concatenate([ground, *walls])
+
+
+def test_horizontal_constraint_rejects_a_registration_free_to_slide():
+    def prepared(world, pose, seed):
+        return verify.prepare(
+            downsample_with_normals(seen_from(world, pose, seed), verify.DEFAULT_VOXEL)
+        )
+
+    street = prepared(street_scene(0), np.eye(4), 1), prepared(street_scene(0), _at(1.0), 2)
+    corridor = prepared(_corridor(3), np.eye(4), 4), prepared(_corridor(3), _at(1.0), 5)
+    kept = verify.register(*street, min_fitness=0.3, min_constraint=0.03)
+    plain = verify.register(*street, min_fitness=0.3)
+    assert kept.constraint > 0.05 and kept.fitness == plain.fitness >= 0.3
+    assert np.isnan(plain.constraint)  # not computed unless asked
+    slid = verify.register(*corridor, min_fitness=0.3)
+    assert slid.fitness >= 0.3  # the walls fit wherever along the street
+    assert verify.horizontal_constraint(*corridor, slid.T_candidate_query) < 0.01
+    cut = verify.register(*corridor, min_fitness=0.3, min_constraint=0.03)
+    assert cut.fitness == 0.0 and cut.constraint < 0.01
+    e = ml_collections.ConfigDict({"verify_min_constraint": 0.03})
+    assert verify_options(e)["min_constraint"] == 0.03
+    assert verify_options(ml_collections.ConfigDict({}))["min_constraint"] is None
