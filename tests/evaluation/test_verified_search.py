@@ -1,4 +1,4 @@
-"""Verified search: accepted candidates reranked by fitness, rejected queries never loops,
+"""Verified search: accepted candidates reranked by verified distance, rejected queries never loops,
 the pose error of accepted true loops, and the PR numbers over the verified score."""
 
 import numpy as np
