@@ -39,10 +39,11 @@ DEFAULT_STOP_FITNESS = 0.5
 # The verified distance of an accepted candidate (what ranks loops and thresholds the PR curve)
 # is 1 - fitness + TRANSLATION_WEIGHT * |registered translation| in metres: of two scans that
 # fit alike, the one the registration puts nearer is the surer loop. Lane-offset town 12
-# (second pass 3.5 m aside): every false loop accepted at weight 0 was a correct registration
-# of a frame 5.0-6.0 m away (pose error 0.04-0.10 m, fitness 0.31-0.46 against 0.30-0.60 for
-# pairs within 5 m); they led the true ones, so recall at 100 % precision stopped at 0.450.
-# Weights of 0.02-0.05 a metre raised it on every town tried (README "Loop closures").
+# (second pass 3.5 m aside): every false loop accepted at weight 0 was a frame 5.0-6.0 m away,
+# 15 of 17 registered within 0.1 m of the true pose (fitness 0.31-0.46 against 0.30-0.60 for
+# pairs within 5 m); they led 33 of the 101 true ones, so R@100%P stopped at 0.450 (0.589 at
+# 0.03). 0.02-0.05 a metre raised LCPR + verification on towns 02 and 12 and left 08, 09 and
+# 13 -> 14 as they were (README "Loop closures for a pose graph").
 DEFAULT_TRANSLATION_WEIGHT = 0.03  # per metre; 0: rank by fitness alone
 # Reject an accepted pair whose weakest horizontal constraint (horizontal_constraint) is
 # below this (None: never). Town 02: true loops 0.054 / 0.138 (5th percentile / median); the
