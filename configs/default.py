@@ -429,6 +429,14 @@ def _eval_config() -> ml_collections.ConfigDict:
     # rejects a pair whose Scan Context distance is above it before any ICP (0: off).
     e.verify_stop_fitness = 0.5
     e.verify_max_sc_distance = 0.0
+    # Accepted candidates rank by 1 - fitness + verify_translation_weight per metre of the
+    # registered translation (verify.loop_distance; 0: by fitness alone): of two fitting
+    # frames the nearer is the surer loop (the lane-offset town's false loops were frames
+    # 5-6 m away, registered correctly).
+    e.verify_translation_weight = 0.03
+    # > 0 rejects a registration whose inliers barely pin the weakest horizontal direction
+    # (verify.horizontal_constraint; 0.03 helped town 02's R@100%P but cut its Recall@1: off).
+    e.verify_min_constraint = 0.0
     e.sequence_length = 0
     return e
 

@@ -36,6 +36,22 @@ DEFAULT_FITNESS = 0.3
 # from 0.980 to 0.956: a neighbour 5-6 m away (a false positive at d_pos = 5 m) reaches 0.4
 # before the nearer frame behind it is tried; at 0.5 the rows equal registering all top k.
 DEFAULT_STOP_FITNESS = 0.5
+# The verified distance of an accepted candidate (what ranks loops and thresholds the PR curve)
+# is 1 - fitness + TRANSLATION_WEIGHT * |registered translation| in metres: of two scans that
+# fit alike, the one the registration puts nearer is the surer loop. Lane-offset town 12
+# (second pass 3.5 m aside): every false loop accepted at weight 0 was a frame 5.0-6.0 m away,
+# 15 of 17 registered within 0.1 m of the true pose (fitness 0.31-0.46 against 0.30-0.60 for
+# pairs within 5 m); they led 33 of the 101 true ones, so R@100%P stopped at 0.450 (0.589 at
+# 0.03). 0.02-0.05 a metre raised LCPR + verification on towns 02 and 12 and left 08, 09 and
+# 13 -> 14 as they were (README "Loop closures for a pose graph").
+DEFAULT_TRANSLATION_WEIGHT = 0.03  # per metre; 0: rank by fitness alone
+# Reject an accepted pair whose weakest horizontal constraint (horizontal_constraint) is
+# below this (None: never). Town 02: true loops 0.054 / 0.138 (5th percentile / median); the
+# false loops left after the translation weight (ICP slid 2.8-6.6 m along a straight street)
+# 0.012-0.028. 0.03 raised LCPR + verification's R@100%P there from 0.728 to 0.782 and
+# Scan Context's from 0.891 to 0.901 (lane offset 0.603 -> 0.629) but cut LCPR's Recall@1 on
+# 02 from 0.822 to 0.807, so it is off by default (eval.verify_min_constraint).
+DEFAULT_MIN_CONSTRAINT = None
 # Reject a pair before any ICP when its Scan Context distance is above this (None: never).
 DEFAULT_MAX_SC_DISTANCE = None
 DEFAULT_VOXEL = 0.6  # metres, the verification cache's grid
@@ -60,12 +76,15 @@ class Registration:
     inlier_rmse: metres, over those points.
     information: float64 `[6, 6]` (Open3D order: rotation x, y, z then translation x, y, z),
       from the inlier correspondences; what a pose-graph edge weighs the loop with.
+    constraint: horizontal_constraint of the result (NaN when register was not asked for
+      min_constraint).
     """
 
     T_candidate_query: np.ndarray
     fitness: float
     inlier_rmse: float
     information: np.ndarray
+    constraint: float = float("nan")
 
 
 def yaw_matrix(yaw: float) -> np.ndarray:
@@ -177,6 +196,7 @@ def register(
     min_fitness: float | None = None,
     max_sc_distance: float | None = None,
     information: bool = True,
+    min_constraint: float | None = None,
 ) -> Registration:
     """Registers `query` to `candidate`.
 
@@ -196,6 +216,9 @@ def register(
       max_sc_distance: when set, a pair whose Scan Context distance is above it is rejected
         before any ICP (fitness 0, NaN information).
       information: False leaves the information matrix NaN (see information_matrix).
+      min_constraint: when set, a candidate passing min_fitness whose horizontal_constraint
+        is below it (ICP free to slide along a straight street) is returned with fitness 0
+        (rejected) and its constraint.
     """
     o3d = import_open3d("geometric verification (registration of scans)")
 
@@ -225,15 +248,51 @@ def register(
     T = T.transformation
     result = reg.evaluate_registration(src.structure, tgt.cloud, fitness_distance, T)
     accepted = min_fitness is None or result.fitness >= min_fitness
+    fitness, constraint = float(result.fitness), float("nan")
+    if min_constraint is not None and accepted:
+        constraint = horizontal_constraint(src, tgt, T, fitness_distance)
+        if constraint < min_constraint:
+            fitness, accepted = 0.0, False
     info = no_info
     if information and accepted:
         info = information_matrix(src, tgt, T, fitness_distance)
     return Registration(
         T_candidate_query=np.array(T, np.float64),
-        fitness=float(result.fitness),
+        fitness=fitness,
         inlier_rmse=float(result.inlier_rmse),
         information=info,
+        constraint=constraint,
     )
+
+
+def horizontal_constraint(
+    query: PreparedScan, candidate: PreparedScan, T, fitness_distance: float = FITNESS_DISTANCE
+) -> float:
+    """How well the inliers pin the weakest horizontal direction: the smallest eigenvalue of
+    sum n_xy n_xy^T over the candidate normals n of the query's structure points within
+    `fitness_distance` under T_candidate_query `T`, divided by the number of those structure
+    points (at most the fitness; near 0 when all matched surfaces run one way, as the walls
+    of a straight street do, so point-to-plane ICP may slide along it)."""
+    from scipy.spatial import cKDTree
+
+    T = np.asarray(T, np.float64)
+    points = np.asarray(query.structure.points) @ T[:3, :3].T + T[:3, 3]
+    if not len(points):
+        return 0.0
+    dist, idx = cKDTree(np.asarray(candidate.cloud.points)).query(
+        points, distance_upper_bound=fitness_distance
+    )
+    normals = np.asarray(candidate.cloud.normals)[idx[np.isfinite(dist)]][:, :2]
+    return float(np.linalg.eigvalsh(normals.T @ normals)[0] / len(points))
+
+
+def loop_distance(
+    fitness: float, T_candidate_query, translation_weight: float = DEFAULT_TRANSLATION_WEIGHT
+) -> float:
+    """The verified distance of a registered candidate: 1 - fitness plus `translation_weight`
+    times the length (metres) of T_candidate_query's translation; lower is a surer loop."""
+    T = np.asarray(T_candidate_query, np.float64)
+    return float(1.0 - fitness + float(translation_weight) * np.linalg.norm(T[:3, 3]))
 
 
 def information_matrix(query, candidate, T, fitness_distance: float = FITNESS_DISTANCE):
