@@ -18,6 +18,14 @@ python bench/kitti_bev_checks.py bn --workdir runs/kb_lcpr500 --sequences 05 06
     Trained >> untrained in eval mode on the training sequence but not on the held-out
     one says overfitting; train mode >> eval mode says a train/eval statistics gap.
     Writes OUT/bn_check.json (default WORKDIR/bn_check.json).
+
+python bench/kitti_bev_checks.py checkpoints --workdir runs/kb_pnv [--sequences 06]
+    Does `best` pick the checkpoint the evaluation sequence would? Every step folder of
+    WORKDIR/checkpoints (train with --config.train.keep_checkpoints=5 to keep them all)
+    scored on each sequence as evaluate.py scores it (same forward, batch and metrics,
+    range images included), beside its validation max F1 from metrics.jsonl, and the
+    Spearman rank correlation of validation against each sequence's max F1.
+    Writes OUT/checkpoints_check.json (default WORKDIR/checkpoints_check.json).
 """
 
 from __future__ import annotations
@@ -148,6 +156,64 @@ def bn(args) -> None:
     print(f"wrote {out}")
 
 
+def checkpoints(args) -> None:
+    from scipy.stats import spearmanr
+
+    from lcpr_jax.data.pipeline import ensure_caches
+    from lcpr_jax.embed import embed_sequence
+    from lcpr_jax.evaluation.run import _network_forward
+    from lcpr_jax.models import build_model
+    from lcpr_jax.retrieval import metrics
+    from lcpr_jax.runs.checkpoints import LATEST_DIR, load_variables
+    from lcpr_jax.runs.config_store import read_config
+    from lcpr_jax.train.metrics_log import read_metrics
+
+    workdir = Path(args.workdir)
+    config = read_config(workdir)
+    steps = sorted(int(p.name) for p in (workdir / LATEST_DIR).iterdir() if p.name.isdigit())
+    val = {r["step"]: r["val_max_f1"] for r in read_metrics(workdir) if "val_max_f1" in r}
+    model = build_model(config.model)
+    forward = _network_forward(model, False)
+    caches = dict(zip(args.sequences, ensure_caches(config.data, args.sequences), strict=True))
+    e = config.eval
+    rows = []
+    for step in steps:
+        _, variables = load_variables(workdir, str(workdir / LATEST_DIR / str(step)))
+        row = {"step": step, "val_max_f1": val.get(step)}
+        for seq, cache in caches.items():
+            t0 = time.time()
+            d = embed_sequence(
+                None, variables, cache, config.data, int(e.batch_size), False, forward=forward
+            )["full"]
+            r = metrics.loop_closure_pr(
+                d, np.asarray(cache.positions), float(e.d_pos), int(e.min_gap)
+            )
+            row[seq] = {
+                "max_f1": round(float(r.max_f1), 3),
+                "r_at_100p": round(float(r.recall_at_100_precision), 3),
+                "r_at_1": round(float(r.recall_at["1"]), 3),
+                "seconds": round(time.time() - t0, 1),
+            }
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    scored = [r for r in rows if r["val_max_f1"] is not None]
+    agreement = {}
+    for seq in args.sequences:
+        a = [r["val_max_f1"] for r in scored]
+        b = [r[seq]["max_f1"] for r in scored]
+        top_val = scored[int(np.argmax(a))]["step"] if scored else None
+        top_seq = scored[int(np.argmax(b))]["step"] if scored else None
+        rho = float(spearmanr(a, b).statistic) if len(scored) > 2 else None
+        agreement[seq] = {"spearman": rho, "best_by_val": top_val, "best_on_seq": top_seq}
+        print(
+            f"{seq}: Spearman(val, {seq}) {rho}, best by val step {top_val}, best on {seq} "
+            f"step {top_seq}"
+        )
+    out = Path(args.out or workdir / "checkpoints_check.json")
+    out.write_text(json.dumps({"rows": rows, "agreement": agreement}, indent=1))
+    print(f"wrote {out}")
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
@@ -165,8 +231,12 @@ def main(argv=None):
     b.add_argument("--batch", type=int, default=32, help="frames a train-mode batch (8 x 4)")
     b.add_argument("--seed", type=int, default=0)
     b.add_argument("--out", default="")
+    c = sub.add_parser("checkpoints")
+    c.add_argument("--workdir", required=True)
+    c.add_argument("--sequences", nargs="+", default=["06"])
+    c.add_argument("--out", default="")
     args = p.parse_args(argv)
-    point_branch(args) if args.command == "point-branch" else bn(args)
+    {"point-branch": point_branch, "bn": bn, "checkpoints": checkpoints}[args.command](args)
 
 
 if __name__ == "__main__":

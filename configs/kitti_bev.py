@@ -33,10 +33,17 @@ Target run (issue 17): about 60 CPU-minutes of training, e.g. on this 2-core mac
 
 from configs import default
 
+# `+unseen_val`: train on 05-train-x25, 05-train without its frames within 25 m of a
+# 05-val frame, so 05-val scores places never trained on (README "Real KITTI geometry"):
+#   python -m lcpr_jax.data.split_generic --root data/kitti-bev --sequence 05 --at 0.8 \
+#       --exclude-within 25 --train-name 05-train-x25
+UNSEEN_VAL = "unseen_val"
+
 
 def get_config(variant: str = ""):
     parts = [p for p in (variant or "").split("+") if p]
-    config = default.get_config("+".join(parts))
+    config = default.get_config("+".join(p for p in parts if p != UNSEEN_VAL))
+    config.variant = variant or "default"
     d = config.data
     d.format = "generic"
     d.root = "data/kitti-bev"
@@ -44,6 +51,9 @@ def get_config(variant: str = ""):
     d.lidar_only = True  # no image column anyway: says so, and refuses a camera model early
     d.train_sequences = ("05-train",)
     d.val_sequences = ("05-val",)
+    if UNSEEN_VAL in parts:
+        d.train_sequences = ("05-train-x25",)
+        d.allow_time_gaps = True  # the dropped frames leave gaps in time
     # About 4-6 thousand lifted points a frame, +-25 m: 4096 keeps most of them.
     d.num_points = 4096 if "tiny" not in parts else 1024
     d.point_scale = 25.0  # the clouds end at 25 m

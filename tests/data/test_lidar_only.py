@@ -241,6 +241,23 @@ def test_split_generic_shares_files_and_splits_in_time(tmp_path):
         split_generic(tmp_path, "05", at=1.5)
 
 
+def test_split_generic_exclude_within_drops_training_frames_at_validation_places(tmp_path):
+    """20 frames over 6 places 60 m apart in turn: 05-val (frames 15-19) visits places
+    3, 4, 5, 0, 1, so 10 m leaves the training part only place 2 (frames 2, 8, 14)."""
+    from lcpr_jax.data.split_generic import split_generic
+
+    write_lidar_only_sequence(tmp_path, "05", num_frames=20)
+    names = split_generic(tmp_path, "05", 0.75, exclude_within=10.0, train_name="05-train-x10")
+    assert names == ("05-train-x10", "05-val")
+    train = read_generic_sequence(tmp_path, "05-train-x10", allow_gaps=True)
+    assert [f.scan_path.name for f in train.frames] == ["0002.npy", "0008.npy", "0014.npy"]
+    assert len(read_generic_sequence(tmp_path, "05-val")) == 5
+    with pytest.raises(ConfigError, match="--exclude-within 1000"):
+        split_generic(tmp_path, "05", 0.75, exclude_within=1000.0)
+    with pytest.raises(ConfigError, match="split names"):
+        split_generic(tmp_path, "05", 0.75, train_name="05-val")
+
+
 def test_kitti_bev_through_to_generic_prepares_lidar_only(shared_data, tmp_path):
     """../shared/data/kitti-bev's converter output, every 100th frame of 06, prepared by the
     configs/kitti_bev.py settings: a LiDAR-only cache of the real poses."""
