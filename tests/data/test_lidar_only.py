@@ -258,6 +258,27 @@ def test_split_generic_exclude_within_drops_training_frames_at_validation_places
         split_generic(tmp_path, "05", 0.75, train_name="05-val")
 
 
+def test_kitti_bev_unseen_val_reads_the_split_with_gaps(tmp_path):
+    """`+unseen_val` changes the training sequence (and accepts its time gaps), nothing else,
+    and reads the split `split_generic --exclude-within 25` writes."""
+    from configs import kitti_bev
+    from lcpr_jax.data.readers import read_configured_sequence
+    from lcpr_jax.data.split_generic import split_generic
+
+    base = kitti_bev.get_config("lidar_only")
+    config = kitti_bev.get_config("lidar_only+unseen_val")
+    assert base.data.train_sequences == ("05-train",) and not base.data.allow_time_gaps
+    assert config.data.train_sequences == ("05-train-x25",) and config.data.allow_time_gaps
+    differ = {k for k, v in config.data.to_dict().items() if base.data.to_dict().get(k) != v}
+    assert differ == {"train_sequences", "allow_time_gaps"}
+    assert config.model.to_dict() == base.model.to_dict()
+    write_lidar_only_sequence(tmp_path, "05", num_frames=20)
+    split_generic(tmp_path, "05", 0.75, exclude_within=25.0, train_name="05-train-x25")
+    config.data.root = str(tmp_path)
+    train = read_configured_sequence(config.data, "05-train-x25")
+    assert [f.scan_path.name for f in train.frames] == ["0002.npy", "0008.npy", "0014.npy"]
+
+
 def test_kitti_bev_through_to_generic_prepares_lidar_only(shared_data, tmp_path):
     """../shared/data/kitti-bev's converter output, every 100th frame of 06, prepared by the
     configs/kitti_bev.py settings: a LiDAR-only cache of the real poses."""
