@@ -157,6 +157,7 @@ def bn(args) -> None:
 
 
 def checkpoints(args) -> None:
+    from absl import logging
     from scipy.stats import spearmanr
 
     from lcpr_jax.data.pipeline import ensure_caches
@@ -168,6 +169,7 @@ def checkpoints(args) -> None:
     from lcpr_jax.runs.config_store import read_config
     from lcpr_jax.train.metrics_log import read_metrics
 
+    logging.set_verbosity(logging.ERROR)  # Orbax notes on every restore
     workdir = Path(args.workdir)
     config = read_config(workdir)
     steps = sorted(int(p.name) for p in (workdir / LATEST_DIR).iterdir() if p.name.isdigit())
