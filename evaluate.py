@@ -30,7 +30,9 @@ _PROTOCOL = flags.DEFINE_enum("protocol", None, ["loop", "split"], "Default: con
 _SEQUENCES = flags.DEFINE_list(
     "sequences", None, "Loop: sequences to evaluate; split: database first, then queries."
 )
-_RUNS = flags.DEFINE_list("runs", [], "More trained workdirs, one table row each (ablations).")
+_RUNS = flags.DEFINE_list(
+    "runs", [], "More trained workdirs, one table row each (ablations); DIR@latest: its latest."
+)
 _SCAN_CONTEXT = flags.DEFINE_bool("scan_context", None, "Scan Context row (config.eval default).")
 _OUT = flags.DEFINE_string("out", "", "Results folder (default: WORKDIR/eval).")
 _TSNE = flags.DEFINE_bool("tsne", None, "t-SNE plot of the descriptors (needs scikit-learn).")

@@ -112,8 +112,18 @@ def _method_name(model_config) -> str:
     return "LCPR" if name == "lcpr" else name
 
 
-def _run_label(run_config, run_dir: Path, taken) -> str:
-    """A row name: the config variant (ablation, baseline), else the model, else the folder."""
+def split_run(run) -> tuple[Path, str]:
+    """`DIR` or `DIR@latest` / `DIR@best` (a `--runs` entry) -> (DIR, which checkpoint)."""
+    text = str(run)
+    head, sep, tail = text.rpartition("@")
+    if sep and tail in ("best", "latest"):
+        return Path(head), tail
+    return Path(text), "best"
+
+
+def _run_label(run_config, run_dir: Path, taken, which: str = "best") -> str:
+    """A row name: the config variant (ablation, baseline), else the model, else the folder;
+    "(latest)" added for a run's latest checkpoint."""
     variant = str(run_config.get("variant", "") or "")
     if variant and variant != "default":
         label = variant
@@ -121,6 +131,7 @@ def _run_label(run_config, run_dir: Path, taken) -> str:
         label = _method_name(run_config.model)
     else:
         label = run_dir.name
+    label = label if which == "best" else f"{label} ({which})"
     return label if label not in taken else f"{label} ({run_dir.name})"
 
 
@@ -147,7 +158,8 @@ def evaluate(
       checkpoint: "best", "latest", a step folder, or "none" (random init from config.seed).
       protocol: "loop" | "split" (default config.eval.protocol).
       sequences: overrides config.eval's sequences (split: database first, then queries).
-      runs: further training workdirs, one row each, named by their config variant.
+      runs: further training workdirs, one row each, named by their config variant; each
+        scored at its best checkpoint, or at its latest when written `DIR@latest`.
       scan_context, tsne: default config.eval.scan_context / config.eval.tsne.
       branches: add one row per branch of a multi-branch network.
       caches: {sequence: SequenceCache} already opened (tests); default ensure_caches, which
@@ -196,7 +208,8 @@ def evaluate(
     for run in runs or ():
         from lcpr_jax.runs.checkpoints import load_variables
 
-        run_vars.append((Path(run), *load_variables(run, "best")))
+        run_dir, which = split_run(run)
+        run_vars.append((run_dir, which, *load_variables(run_dir, which)))
     if caches is None:
         from lcpr_jax.multihost import main_first  # --multihost: process 0 first
 
@@ -222,8 +235,8 @@ def evaluate(
         per_seq = {n: d["full"] for n, d in raw.items()}
         scores[f"{base} (untrained)"] = _score(per_seq, caches, sets, protocol, e)
 
-    for run_dir, run_config, run_variables in run_vars:
-        label = _run_label(run_config, run_dir, scores)
+    for run_dir, which, run_config, run_variables in run_vars:
+        label = _run_label(run_config, run_dir, scores, which)
         _say(f"embedding with run {label} ({run_dir})", progress)
         if same_inputs(run_config.data, config.data):
             run_caches = caches

@@ -92,6 +92,20 @@ def test_evaluate_writes_every_row_and_file(tmp_path):
     assert saved_threshold(workdir) == pytest.approx(methods["LCPR"]["01"]["threshold_at_max_f1"])
 
 
+def test_runs_entry_names_its_checkpoint(tmp_path):
+    from lcpr_jax.errors import CheckpointError
+    from lcpr_jax.evaluation.run import split_run
+
+    assert split_run("runs/a@latest") == (Path("runs/a"), "latest")
+    assert split_run("runs/a") == split_run("runs/a@best") == (Path("runs/a"), "best")
+    assert split_run("runs/x@y") == (Path("runs/x@y"), "best")  # '@' in a folder name
+    config = get_config("tiny")
+    other = tmp_path / "ablation"
+    # No checkpoints/ folder: @latest looks there and says so before any data is read.
+    with pytest.raises(CheckpointError, match="ablation/checkpoints: no checkpoint found"):
+        evaluate(config, tmp_path / "none", "none", runs=[f"{other}@latest"], caches={})
+
+
 @pytest.mark.slow
 def test_evaluate_real_tiny_network_untrained(tmp_path):
     config = get_config("tiny")
