@@ -14,9 +14,12 @@ the variants that read no images run: lidar_only (LCPR's point branch), pointnet
 overlap_transformer (range images of the lifted points), and Scan Context, e.g.
   python train.py --config configs/kitti_bev.py:pointnetvlad --workdir runs/kitti_bev_pnv
 The untrained network and Scan Context: `evaluate.py --workdir DIR --checkpoint none`.
-500 steps, validated every 100 on 05-val. 05-val is a weak judge: 60 loop queries, and a
-third of its frames lie within 5 m of a 05-train frame, so `best` can be the worse checkpoint
-on 06 (README "Real KITTI geometry"); `verify_top_k=0` skips the "+ verification" rows
+500 steps, validated every 100 on 05-val. 05-val is a weak judge: 60 loop queries, all within
+10 m of a 05-train frame, so `best` can be the worse checkpoint on 06 (README "Real KITTI
+geometry"); `+unseen_val` trains on 05-train-x25 instead (05-train without its frames within
+25 m of a 05-val frame; the split command is above get_config). pointnetvlad costs about
+7 CPU-s a step here (LCPR lidar_only about 1): 500 steps are over an hour of 2 cores.
+`verify_top_k=0` skips the "+ verification" rows
 (registration of every query's candidates took over 15 minutes on 2 busy cores).
 The sim-to-real row: `python bench/kitti_bev_checks.py point-branch --demo runs/demo
 --out runs/kb_sim2real`, then `evaluate.py --workdir runs/kb_sim2real --config
