@@ -14,9 +14,12 @@ the variants that read no images run: lidar_only (LCPR's point branch), pointnet
 overlap_transformer (range images of the lifted points), and Scan Context, e.g.
   python train.py --config configs/kitti_bev.py:pointnetvlad --workdir runs/kitti_bev_pnv
 The untrained network and Scan Context: `evaluate.py --workdir DIR --checkpoint none`.
-500 steps, validated every 100 on 05-val. 05-val is a weak judge: 60 loop queries, and a
-third of its frames lie within 5 m of a 05-train frame, so `best` can be the worse checkpoint
-on 06 (README "Real KITTI geometry"); `verify_top_k=0` skips the "+ verification" rows
+500 steps, validated every 100 on 05-val. 05-val is a weak judge: 60 loop queries, all within
+10 m of a 05-train frame, so `best` can be the worse checkpoint on 06 (README "Real KITTI
+geometry"); `+unseen_val` trains on 05-train-x25 instead (05-train without its frames within
+25 m of a 05-val frame; the split command is above get_config). pointnetvlad costs about
+7 CPU-s a step here (LCPR lidar_only about 1): 500 steps are over an hour of 2 cores.
+`verify_top_k=0` skips the "+ verification" rows
 (registration of every query's candidates took over 15 minutes on 2 busy cores).
 The sim-to-real row: `python bench/kitti_bev_checks.py point-branch --demo runs/demo
 --out runs/kb_sim2real`, then `evaluate.py --workdir runs/kb_sim2real --config
@@ -33,10 +36,17 @@ Target run (issue 17): about 60 CPU-minutes of training, e.g. on this 2-core mac
 
 from configs import default
 
+# `+unseen_val`: train on 05-train-x25, 05-train without its frames within 25 m of a
+# 05-val frame, so 05-val scores places never trained on (README "Real KITTI geometry"):
+#   python -m lcpr_jax.data.split_generic --root data/kitti-bev --sequence 05 --at 0.8 \
+#       --exclude-within 25 --train-name 05-train-x25
+UNSEEN_VAL = "unseen_val"
+
 
 def get_config(variant: str = ""):
     parts = [p for p in (variant or "").split("+") if p]
-    config = default.get_config("+".join(parts))
+    config = default.get_config("+".join(p for p in parts if p != UNSEEN_VAL))
+    config.variant = variant or "default"
     d = config.data
     d.format = "generic"
     d.root = "data/kitti-bev"
@@ -44,6 +54,9 @@ def get_config(variant: str = ""):
     d.lidar_only = True  # no image column anyway: says so, and refuses a camera model early
     d.train_sequences = ("05-train",)
     d.val_sequences = ("05-val",)
+    if UNSEEN_VAL in parts:
+        d.train_sequences = ("05-train-x25",)
+        d.allow_time_gaps = True  # the dropped frames leave gaps in time
     # About 4-6 thousand lifted points a frame, +-25 m: 4096 keeps most of them.
     d.num_points = 4096 if "tiny" not in parts else 1024
     d.point_scale = 25.0  # the clouds end at 25 m
