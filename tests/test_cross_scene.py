@@ -114,6 +114,13 @@ def test_merge_gives_mean_and_spread_over_the_towns_and_renames_rows():
     assert rows["pointnetvlad"]["winter"]["max_f1"] == pytest.approx(0.9)
 
 
+def test_row_names_keep_whose_search_is_verified():
+    assert bt.row_name("LCPR image branch") == "image branch"
+    assert bt.row_name("LCPR (untrained)") == "untrained"
+    assert bt.row_name("LCPR + verification") == "LCPR + verification"
+    assert bt.row_name("Scan Context + verification") == "Scan Context + verification"
+
+
 def test_a_row_missing_on_one_town_gets_no_cell():
     results = _fake_results()
     del results["winter"][1]["methods"]["pointnetvlad"]

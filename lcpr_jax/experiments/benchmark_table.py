@@ -69,8 +69,9 @@ def parse_columns(specs) -> list[Column]:
 
 def row_name(method: str) -> str:
     """evaluate()'s method name -> the table's row name ("LCPR image branch" -> "image
-    branch", "LCPR (untrained)" -> "untrained"); other rows keep their names."""
-    if method.startswith(PRIMARY + " "):
+    branch", "LCPR (untrained)" -> "untrained"); "LCPR + verification" and other rows keep
+    their names (a bare "+ verification" would not say whose search it verifies)."""
+    if method.startswith(PRIMARY + " ") and not method.startswith(PRIMARY + " + "):
         return method[len(PRIMARY) + 1 :].strip("()")
     return method
 
