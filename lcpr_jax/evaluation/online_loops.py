@@ -38,7 +38,11 @@ def closure(detector) -> Loop | None:
             return None
         return Loop(query, best, float(scores[best]))
     from lcpr_jax.evaluation import verify
-    from lcpr_jax.evaluation.verified_search import PreparedFrames, register_candidates
+    from lcpr_jax.evaluation.verified_search import (
+        PreparedFrames,
+        accepted_distances,
+        register_candidates,
+    )
 
     if detector._prepared is None:
         # Each frame prepared once (verify.prepare) while it stays among the last 64 used.
@@ -54,18 +58,11 @@ def closure(detector) -> Loop | None:
         detector.max_sc_distance,
         detector.min_constraint,
     )
-    best = None
-    for cand, result in zip(cands, results, strict=True):
-        if result is None or result.fitness < detector.min_fitness:
-            continue
-        score = verify.loop_distance(
-            result.fitness, result.T_candidate_query, detector.translation_weight
-        )
-        if best is None or score < best[0]:
-            best = (score, cand, result)
-    if best is None:
+    accepted = accepted_distances(results, detector.min_fitness, detector.translation_weight)
+    if not accepted:
         return None
-    _, match, result = best
+    best = min(accepted, key=accepted.__getitem__)  # ties: the descriptor's order
+    match, result = cands[best], results[best]
     info = verify.information_matrix(query, frames[match], result.T_candidate_query)
     return Loop(
         query_index,

@@ -148,6 +148,16 @@ def register_candidates(
     return results
 
 
+def accepted_distances(results, min_fitness: float, translation_weight: float) -> dict:
+    """{position in `results`: verify.loop_distance} of the registrations (register_candidates'
+    results, None where not registered) that pass `min_fitness`, in the candidates' order."""
+    return {
+        i: verify.loop_distance(r.fitness, r.T_candidate_query, translation_weight)
+        for i, r in enumerate(results)
+        if r is not None and r.fitness >= min_fitness
+    }
+
+
 def verify_neighbours(
     neighbours: Neighbours,
     queries: ScanIndex,
@@ -197,11 +207,7 @@ def verify_neighbours(
         results = register_candidates(
             query, scans, min_fitness, stop_fitness, max_sc_distance, min_constraint
         )
-        scores = {
-            i: verify.loop_distance(r.fitness, r.T_candidate_query, translation_weight)
-            for i, r in enumerate(results)
-            if r is not None and r.fitness >= min_fitness
-        }
+        scores = accepted_distances(results, min_fitness, translation_weight)
         # Stable: equal distances keep the descriptor's order.
         accepted = sorted(scores, key=scores.__getitem__)
         rest = [i for i in range(len(cands)) if i not in scores]
