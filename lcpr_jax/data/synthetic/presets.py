@@ -148,56 +148,35 @@ class Preset:
 # street, and the lane 3.5 m to its left (the other lane, as when overtaking; on the
 # four-lane arterial layout it is the inner lane and INNER_LANE + 3.5 the outer one).
 INNER_LANE, OTHER_LANE = 1.75, -1.75
+
+
+def _town_twice(
+    second: str, lane: float = INNER_LANE, reverse: bool = False, layout: str = "residential"
+) -> Preset:
+    """A town loop driven at summer noon in the right lane, then again in light `second`, in
+    lane `lane`, reversed or not."""
+    first = Pass(INNER_LANE, False, "summer-noon", 0)
+    return Preset("urban", (first, Pass(lane, reverse, second, 1)), layout=layout)
+
+
 PRESETS = {
     # A loop driven twice the same way: evening light and re-parked cars on the second pass.
-    "urban-loop": Preset(
-        "urban",
-        (Pass(INNER_LANE, False, "summer-noon", 0), Pass(INNER_LANE, False, "summer-evening", 1)),
-    ),
+    "urban-loop": _town_twice("summer-evening"),
     # Forward, then the same loop in reverse (other side of the street), overcast autumn.
-    "urban-reverse": Preset(
-        "urban",
-        (Pass(INNER_LANE, False, "summer-noon", 0), Pass(INNER_LANE, True, "autumn-overcast", 1)),
-    ),
+    "urban-reverse": _town_twice("autumn-overcast", reverse=True),
     # The second pass 3.5 m to the side, in the other lane, the same direction.
-    "urban-offset": Preset(
-        "urban",
-        (Pass(INNER_LANE, False, "summer-noon", 0), Pass(OTHER_LANE, False, "summer-evening", 1)),
-    ),
+    "urban-offset": _town_twice("summer-evening", lane=OTHER_LANE),
     # The loop again in the rain at dusk: haze, a wet road, droplets and streaks.
-    "urban-rain": Preset(
-        "urban",
-        (Pass(INNER_LANE, False, "summer-noon", 0), Pass(INNER_LANE, False, "dusk-rain", 1)),
-    ),
-    # The loop again at night (headlights, street lights) and in fog.
-    "urban-night": Preset(
-        "urban",
-        (Pass(INNER_LANE, False, "summer-noon", 0), Pass(INNER_LANE, False, "night", 1)),
-    ),
-    "urban-dusk": Preset(
-        "urban",
-        (Pass(INNER_LANE, False, "summer-noon", 0), Pass(INNER_LANE, False, "dusk", 1)),
-    ),
-    "urban-fog": Preset(
-        "urban",
-        (Pass(INNER_LANE, False, "summer-noon", 0), Pass(INNER_LANE, False, "fog", 1)),
-    ),
+    "urban-rain": _town_twice("dusk-rain"),
+    # The loop again at night (headlights, street lights), at dusk and in fog.
+    "urban-night": _town_twice("night"),
+    "urban-dusk": _town_twice("dusk"),
+    "urban-fog": _town_twice("fog"),
     # Other town layouts (layout.py), the loop driven twice.
-    "suburban-loop": Preset(
-        "urban",
-        (Pass(INNER_LANE, False, "summer-noon", 0), Pass(INNER_LANE, False, "summer-evening", 1)),
-        layout="suburban",
-    ),
-    "arterial-loop": Preset(
-        "urban",
-        (Pass(INNER_LANE, False, "summer-noon", 0), Pass(INNER_LANE, False, "summer-evening", 1)),
-        layout="arterial",
-    ),
+    "suburban-loop": _town_twice("summer-evening", layout="suburban"),
+    "arterial-loop": _town_twice("summer-evening", layout="arterial"),
     # Two sessions of the same town (same seed): summer and winter, each a loop driven twice.
-    "seasons-summer": Preset(
-        "urban",
-        (Pass(INNER_LANE, False, "summer-noon", 0), Pass(INNER_LANE, False, "summer-evening", 1)),
-    ),
+    "seasons-summer": _town_twice("summer-evening"),
     "seasons-winter": Preset(
         "urban",
         (
