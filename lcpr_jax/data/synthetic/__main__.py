@@ -61,7 +61,15 @@ def main(argv=None) -> int:
         default=None,
         choices=sorted(LAYOUTS),
         help="town layout: residential (two-lane streets, KITTI 00-like; the default of "
-        "urban presets), arterial (four lanes), suburban (front gardens, open fields)",
+        "urban presets), arterial (four lanes), suburban (front gardens, open fields), "
+        "organic (an old town: curved streets of varying width, junctions at any angle)",
+    )
+    parser.add_argument(
+        "--facade-recesses",
+        default=None,
+        choices=("on", "off"),
+        help="house fronts with depth: window walls behind piers, recessed doorways, "
+        "balconies (default: the layout's, on in organic towns only)",
     )
     parser.add_argument(
         "--lens-distortion",
@@ -110,6 +118,9 @@ def main(argv=None) -> int:
                 azimuth_steps=args.azimuth_steps,
                 sensor=args.sensor,
                 layout=args.layout,
+                facade_recesses=None
+                if args.facade_recesses is None
+                else args.facade_recesses == "on",
                 distortion=distortion,
                 image_size=image_size,
                 progress=not args.no_progress,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import shutil
@@ -15,6 +16,7 @@ from lcpr_jax.data.synthetic.calib import LIDAR_HEIGHT, cam2_in_velo
 from lcpr_jax.data.synthetic.camera_effects import pass_look
 from lcpr_jax.data.synthetic.layout import get_layout
 from lcpr_jax.data.synthetic.lidar import SWEEP_SECONDS
+from lcpr_jax.data.synthetic.organic import organic_loop
 from lcpr_jax.data.synthetic.presets import CONDITIONS, get_preset
 from lcpr_jax.data.synthetic.scene import build_world
 from lcpr_jax.data.synthetic.sensors import Camera, LidarSpec, RayScene, scan
@@ -51,6 +53,8 @@ def plan_route(
     if preset.world == "waterway":
         # Short sequences get sparser frames rather than a pond too small for a canal.
         centre = routes.canal_loop(seed, max(length, MIN_CANAL_LOOP))
+    elif town.plan == "organic":
+        centre = organic_loop(seed, length, town.gaps)
     else:
         centre = routes.grid_loop(seed, length, town.gaps)
     route = routes.drive(
@@ -141,6 +145,7 @@ def generate(
     image_size=IMAGE_SIZE,
     sensor: str = "real",
     layout: str | None = None,
+    facade_recesses: bool | None = None,
     distortion=None,
     progress: bool = True,
     contact_sheet: bool = True,
@@ -161,9 +166,12 @@ def generate(
     them (lidar.py, camera_effects.py); "ideal" keeps the exact geometry of an even-beam,
     instant LiDAR and a clean camera (`azimuth_steps` default: 2083 real, 1024 ideal).
     `layout` (a name in layout.LAYOUTS: residential, arterial, suburban) overrides the
-    preset's town layout. `distortion` (k1, k2[, p1, p2, k3], OpenCV's) renders the images
-    through a distorting lens and writes `distortion.txt` (K2, D2) beside calib.txt, whose
-    P2 stays the undistorted pinhole; None (default): rectified images as KITTI's.
+    preset's town layout. `facade_recesses` True / False gives every house front depth
+    (piers, recessed windows and doorways, balconies: facades.py) or flat boxes; None
+    (default): the layout's own (on in organic towns only). `distortion` (k1, k2[, p1,
+    p2, k3], OpenCV's) renders the images through a distorting lens and writes
+    `distortion.txt` (K2, D2) beside calib.txt, whose P2 stays the undistorted pinhole;
+    None (default): rectified images as KITTI's.
     `workers` frames render at a time (threads; default: up to 4, one a core); the bytes
     do not depend on it. Returns the sequence folder.
     """
@@ -177,7 +185,9 @@ def generate(
     sequence, seed, num_frames = str(sequence), int(seed), int(num_frames)
     lidar = LidarSpec.for_sensor(sensor, beams, azimuth_steps)  # also checks the sensor
     town = layout or spec.layout
-    get_layout(town)  # checks the name
+    town_layout = get_layout(town)  # also checks the name
+    if facade_recesses is not None:
+        town_layout = dataclasses.replace(town_layout, recesses=bool(facade_recesses))
     args = dict(
         preset=preset,
         seed=seed,
@@ -191,12 +201,14 @@ def generate(
         distortion=None if distortion is None else list(camera_distortion(distortion)),
         route_file=None if route_file is None else os.path.basename(route_file),
     )
+    if facade_recesses is not None:  # recorded only when set (older records stay the same)
+        args["facade_recesses"] = bool(facade_recesses)
     paths = writer.sequence_paths(root, sequence)
     _check_folder(paths)
     directions = lidar.directions()  # also checks the beam count
     camera = Camera(image_size, distortion)
     route = plan_route(preset, seed, num_frames, route_file, town)
-    world = build_world(spec.world, seed, route, grid=route_file is None, layout=town)
+    world = build_world(spec.world, seed, route, grid=route_file is None, layout=town_layout)
     _prepare_folder(paths, args)
     writer.write_calib(paths["calib"], image_size)
     if camera.distortion is not None:

@@ -5,6 +5,9 @@ The default, `residential`, is a street like KITTI 00's (Karlsruhe): two lanes w
 parked along both kerbs, a sidewalk, hedges and house fronts 8 m from the street centre.
 `arterial` is the four-lane street of the earlier worlds (fronts 11.5 m out), `suburban`
 has low houses behind front gardens, open fields between them and longer blocks.
+`organic` is an old town centre: curved streets of varying width meeting at any angle
+(organic.py), irregular blocks, continuous rows of houses whose fronts have recesses
+(facades.py: piers, doorways, balconies), which the other layouts get with `recesses`.
 """
 
 from __future__ import annotations
@@ -42,7 +45,9 @@ class Street:
 @dataclass(frozen=True)
 class Layout:
     """A town's streets and blocks: `gaps` (metres between street centres), the chance of
-    each block style, of a gap in a row of houses, and of a front garden (`setback`)."""
+    each block style, of a gap in a row of houses, and of a front garden (`setback`).
+    `plan` "grid" (straight streets at right angles) or "organic" (organic.py);
+    `recesses`: house fronts with depth (facades.py) instead of flat boxes."""
 
     street: Street
     gaps: tuple = (32.0, 85.0)
@@ -51,6 +56,8 @@ class Layout:
     )
     gap_chance: float = 0.22
     setback: tuple = (0.35, 4.0)  # chance of a front garden, its deepest metres
+    plan: str = "grid"
+    recesses: bool = False
 
 
 RESIDENTIAL = Street(2, 3.0, 5.5, 7.5, 8.0, 4.4, 6.0, 6.6)
@@ -69,6 +76,16 @@ LAYOUTS = {
         styles={"field": 0.3, "park": 0.1, "low": 0.6},
         gap_chance=0.3,
         setback=(0.85, 9.0),
+    ),
+    # Streets 0.8-1.3 times this cross section (organic.WIDTH); fronts jog back by up to 1.5 m.
+    "organic": Layout(
+        Street(2, 3.0, 5.3, 7.1, 7.4, 4.3, 5.9, 6.5),
+        gaps=(40.0, 70.0),
+        styles={"park": 0.05, "low": 0.25, "mid": 0.5, "high": 0.05, "mixed": 0.15},
+        gap_chance=0.1,
+        setback=(0.4, 1.5),
+        plan="organic",
+        recesses=True,
     ),
 }
 DEFAULT_LAYOUT = "residential"

@@ -175,6 +175,8 @@ PRESETS = {
     # Other town layouts (layout.py), the loop driven twice.
     "suburban-loop": _town_twice("summer-evening", layout="suburban"),
     "arterial-loop": _town_twice("summer-evening", layout="arterial"),
+    # An old town centre (curved streets of varying width, house fronts with recesses).
+    "urban-organic": _town_twice("summer-evening", layout="organic"),
     # Two sessions of the same town (same seed): summer and winter, each a loop driven twice.
     "seasons-summer": _town_twice("summer-evening"),
     "seasons-winter": Preset(

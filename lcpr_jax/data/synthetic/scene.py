@@ -13,8 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from lcpr_jax.data.synthetic import facades, organic, street_life, terrain
 from lcpr_jax.data.synthetic import meshes as m
-from lcpr_jax.data.synthetic import street_life, terrain
 from lcpr_jax.data.synthetic.layout import DEFAULT_LAYOUT, Layout, get_layout
 from lcpr_jax.data.synthetic.routes import Polyline, Route, street_grid
 
@@ -100,7 +100,8 @@ class PathRoads:
 class World:
     """What the sensors see. `trees` [T, 6]: x, y, trunk height, canopy radius, canopy
     height, ground z; `parking` [P, 6]: kerb-side slots x, y, yaw, outward normal (2, away
-    from the street centre), parkable (1) or not (0). `roads` answers distance queries for the
+    from the street centre), parkable (1) or not (0), in organic towns [P, 7] with the
+    street's width scale (organic.py). `roads` answers distance queries for the
     ground texture; `canal_half_width(along)` is set for the waterway. `layout` is the
     town's (layout.py: street widths, blocks); `route_xy` [N, 2] every frame's position,
     which traffic keeps clear of (no car is parked in the rig's path)."""
@@ -252,12 +253,19 @@ def _tree(rng, x, y, z0=0.0, scale=1.0):
     return (x, y, trunk, radius, radius * rng.uniform(1.1, 1.8), z0)
 
 
-def _building(b, rng, centre, along, depth, yaw, height, palette_shift):
+def _building(b, rng, centre, along, depth, yaw, height, palette_shift, front=None):
+    """A house: a box with windows, or with `front` (unit vector [2] toward its street) a
+    front with recesses (facades.py; the same draws from `rng`, so the town is the same)."""
     colour = FACADE_COLOURS[(rng.integers(len(FACADE_COLOURS)) + palette_shift) % 12]
     colour = np.clip(colour * rng.uniform(0.85, 1.1), 0, 1)
     roof = ROOF_COLOURS[rng.integers(len(ROOF_COLOURS))]
     style = rng.choice(3, p=[0.7, 0.2, 0.1])  # 0 windows, 1 ribbon windows, 2 blank (warehouse)
     params = (rng.uniform(2.3, 4.2), rng.uniform(2.9, 3.7), style)
+    if front is not None and style != 2:  # warehouses stay flat
+        facades.add_recessed_house(
+            b, centre, along, depth, yaw, height, colour, roof, params, front
+        )
+        return
     m.add_box(
         b,
         centre,
@@ -325,7 +333,8 @@ def _frontage(b, trees, rng, origin, direction, inward, length, depth_max, style
             if not ok(corners).all():
                 s += width
                 continue
-        _building(b, rng, centre, width, depth, yaw, height, shift)
+        front = -inward if layout.recesses else None
+        _building(b, rng, centre, width, depth, yaw, height, shift, front)
         s += width
 
 
@@ -390,7 +399,8 @@ def _finish(kind, seed, b, trees, parking, roads, route=None, lamps=(), **kw) ->
     trees = np.array(trees, np.float64).reshape(-1, 6)
     for tree in trees:
         _add_trunk(b, tree)
-    parking = np.array(parking, np.float64).reshape(-1, 6)
+    parking = np.asarray(parking, np.float64)
+    parking = parking.reshape(-1, parking.shape[1] if parking.ndim == 2 else 6)
     hills = None if kind == "waterway" or route is None else route.terrain
     route_xy = None if route is None else _driven_path(route)
     world = World(
@@ -568,6 +578,127 @@ def build_urban_route(seed: int, route: Route, layout: Layout | None = None) -> 
     return _finish("urban", seed, b, trees, parking, roads, route, lamps, layout=layout)
 
 
+def _organic_frontage(b, trees, rng, line, side, front, style, layout, ok):
+    """Houses along one side (`side` +-1: left, right of `line`) of a curved street, fronts
+    `front` metres from its centre: each house square to the chord it spans."""
+    lo, hi = HEIGHTS[style]
+    shift = int(rng.integers(12))
+    s = rng.uniform(0.0, 3.0)
+    while s < line.length - 3.0:
+        if rng.random() < layout.gap_chance:  # a gap: a tree or two, or a wall
+            gap = rng.uniform(3.0, 10.0)
+            (p,), (t,) = line.at([s + gap / 2])
+            out = side * np.array([-t[1], t[0]])
+            if rng.random() < 0.6:
+                q = p + out * (front + rng.uniform(2.0, 6.0))
+                if ok(q[None])[0]:
+                    trees.append(_tree(rng, q[0], q[1]))
+            elif ok((p + out * (front + 0.3))[None])[0]:
+                wall = WALL_COLOURS[rng.integers(len(WALL_COLOURS))]
+                q = p + out * (front + 0.3)
+                height = rng.uniform(1.5, 3.0)
+                m.add_box(b, q, (gap, 0.4), 0.0, height, np.arctan2(t[1], t[0]), m.WALL, wall)
+            s += gap
+            continue
+        width = min(rng.uniform(6.0, 18.0), line.length - s)
+        depth = rng.uniform(8.0, 16.0)
+        chance, deepest = layout.setback
+        setback = rng.uniform(0.0, deepest) if rng.random() < chance else 0.0
+        height = rng.uniform(lo, hi)
+        (p0, p1), _ = line.at([s, s + width])
+        chord = p1 - p0
+        direction = chord / max(np.linalg.norm(chord), 1e-9)
+        inward = side * np.array([-direction[1], direction[0]])
+        centre = (p0 + p1) / 2 + inward * (front + setback + depth / 2)
+        corners = np.array(
+            [
+                centre + su * direction * width / 2 + sd * inward * depth / 2
+                for su in (-1, 1)
+                for sd in (-1, 1)
+            ]
+            + [centre]
+        )
+        if ok(corners).all():
+            yaw = np.arctan2(direction[1], direction[0])
+            front_dir = -inward if layout.recesses else None
+            _building(b, rng, centre, width, depth, yaw, height, shift, front_dir)
+        s += width
+
+
+def _organic_furniture(b, trees, parking, lamps, rng, line, scale, street, ok):
+    """Poles, street trees and parking slots along both sides of a curved street, clear of
+    its junctions; slots carry the street's width scale (World.parking's 7th column)."""
+    margin = scale * street.frontage + 3.0
+    tree_lined = scale >= 1.05 and rng.random() < 0.6
+    parkable_street = scale >= organic.NARROW
+    for side in (-1.0, 1.0):
+
+        def at(s, offset, side=side):
+            p, t = line.at(np.atleast_1d(s))
+            out = side * np.stack([-t[:, 1], t[:, 0]], 1)
+            return p + out * offset * scale, out, np.arctan2(t[:, 1], t[:, 0])
+
+        s = margin + rng.uniform(2.0, 15.0)
+        while s < line.length - margin:
+            p, out, _ = at(s, street.pole)
+            if ok(p, street.pole - 0.5)[0]:
+                head = _add_pole(b, p[0, 0], p[0, 1], np.arctan2(-out[0, 1], -out[0, 0]))
+                lamps.append(head)
+            s += rng.uniform(22.0, 40.0)
+        if tree_lined:
+            s = margin + rng.uniform(0.0, 8.0)
+            while s < line.length - margin:
+                p, _, _ = at(s, street.tree)
+                if ok(p, street.tree - 0.5)[0]:
+                    trees.append(_tree(rng, p[0, 0], p[0, 1], scale=0.8))
+                s += rng.uniform(8.0, 16.0)
+        s = margin + rng.uniform(0.0, 4.0)
+        while s < line.length - margin:
+            p, out, yaw = at(s, street.parking)
+            parkable = parkable_street and rng.random() < 0.7
+            if ok(p, street.parking - 0.5)[0]:
+                parking.append((p[0, 0], p[0, 1], yaw[0], *out[0], parkable, scale))
+            s += 6.0
+
+
+def build_urban_organic(seed: int, route: Route, layout: Layout) -> World:
+    """The seed's organic town (organic.py) around the route: houses along both sides of
+    every street, squared to the curve piece by piece, none on another street."""
+    street = layout.street
+    net = organic.network(seed, layout.gaps)
+    pts = route.centreline.points
+    lo, hi = pts.min(0) - MARGIN, pts.max(0) + MARGIN
+    near = {
+        key: value
+        for key, value in net.streets.items()
+        if (value[0].max(0) >= lo - 40.0).all() and (value[0].min(0) <= hi + 40.0).all()
+    }
+    roads = organic.NetworkRoads(list(near.values()))
+
+    def ok(points, limit=street.frontage - 0.5):
+        return roads.query(np.asarray(points, np.float64))[0] >= limit
+
+    b, trees, parking, lamps = m.MeshBuilder(), [], [], []
+    _ground(b, lo, hi)
+    for key, (points, scale) in near.items():
+        rng = np.random.default_rng([seed, 141, *key])
+        line = Polyline(points, closed=False)
+        style = _pick_style(rng, layout)
+        for side in (-1.0, 1.0):
+            if style == "park":
+                for _ in range(int(line.length / 6.0)):
+                    (p,), (t,) = line.at([rng.uniform(0.0, line.length)])
+                    q = p + side * np.array([-t[1], t[0]]) * rng.uniform(8.0, 25.0)
+                    if ok(q[None])[0]:
+                        trees.append(_tree(rng, q[0], q[1], scale=1.2))
+            else:
+                front = scale * street.frontage
+                _organic_frontage(b, trees, rng, line, side, front, style, layout, ok)
+        _organic_furniture(b, trees, parking, lamps, rng, line, scale, street, ok)
+    parking = np.array(parking, np.float64).reshape(-1, 7)
+    return _finish("urban", seed, b, trees, parking, roads, route, lamps, layout=layout)
+
+
 def build_waterway(seed: int, route: Route) -> World:
     """A canal along the route: water at z = 0, banks with sparse vegetation and sheds."""
     roads = PathRoads(route.centreline)
@@ -654,6 +785,8 @@ def build_world(kind: str, seed: int, route: Route, grid: bool, layout=DEFAULT_L
     if kind == "waterway":
         return build_waterway(seed, route)
     layout = get_layout(layout) if isinstance(layout, str) else layout
+    if grid and layout.plan == "organic":
+        return build_urban_organic(seed, route, layout)
     if grid:
         return build_urban_grid(seed, route, layout)
     return build_urban_route(seed, route, layout)

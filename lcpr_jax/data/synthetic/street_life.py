@@ -44,8 +44,10 @@ def add(b, seed: int, slots: np.ndarray, condition, draw: int, world) -> None:
     from lcpr_jax.data.synthetic.scene import _add_car  # the one car model
 
     street = world.street
-    sidewalk_back = street.sidewalk - street.parking  # outward from a slot
-    kerb = street.kerb - street.parking
+    # Organic towns' slots carry their street's width scale (a 7th column).
+    widths = slots[:, 6] if slots.shape[1] > 6 else np.ones(len(slots))
+    sidewalk_backs = (street.sidewalk - street.parking) * widths  # outward from a slot
+    kerbs = (street.kerb - street.parking) * widths
     static = np.random.default_rng([seed, 410]).random((len(slots), 4))
     passing = np.random.default_rng([seed, 411, draw]).random((len(slots), 6))
     hedge = HEDGE_COLOURS[condition.season]
@@ -53,11 +55,12 @@ def add(b, seed: int, slots: np.ndarray, condition, draw: int, world) -> None:
     lanes = np.array(street.lane_centres())
     lane_d = lanes[np.minimum((passing[:, 1] * len(lanes)).astype(int), len(lanes) - 1)]
     kerb_side = street.parking - street.edge_line() + 0.5  # cyclists
-    inward = np.where(passing[:, 0] < 0.07, street.parking - lane_d, kerb_side)
+    inward = np.where(passing[:, 0] < 0.07, street.parking - lane_d, kerb_side) * widths
     spots = slots[:, :2] - slots[:, 3:5] * inward[:, None]
     clear = _clear_of_route(world, spots)
     snow = getattr(condition, "snow", 0.0)
-    for i, (x, y, yaw, ox, oy, _) in enumerate(slots):
+    for i, (x, y, yaw, ox, oy, _) in enumerate(slots[:, :6]):
+        sidewalk_back, kerb = sidewalk_backs[i], kerbs[i]
         out = np.array([ox, oy])
         along = np.array([np.cos(yaw), np.sin(yaw)])
         p = np.array([x, y])
