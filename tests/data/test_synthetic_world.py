@@ -101,7 +101,9 @@ def test_layouts_change_the_street_and_bad_names_are_refused(tmp_path):
         route = plan_route("urban-loop", 5, 60, layout=name)
         world = build_world("urban", 5, route, grid=True, layout=name)
         dist = world.roads.query(world.parking[:, :2])[0]
-        np.testing.assert_allclose(dist, layout.street.parking, atol=1e-6)
+        # (Organic streets curve: a slot's nearest point may lie on the next piece.)
+        atol = 1e-6 if layout.plan == "grid" else 0.2
+        np.testing.assert_allclose(dist, layout.street.parking, atol=atol)
         assert route.terrain.kerb == layout.street.kerb
     with pytest.raises(ConfigError, match="layout 'maze'"):
         generate(tmp_path, "00", "urban-loop", 0, 1, layout="maze", **TINY)

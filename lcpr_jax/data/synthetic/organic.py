@@ -90,6 +90,7 @@ def network(seed: int, gaps=(40.0, 70.0)) -> Network:
                     continue
                 bow = float(np.clip(r.normal(0.0, BOW), -2 * BOW, 2 * BOW))
                 scale = line_width[kind, j if kind == 0 else i] * r.uniform(0.92, 1.08)
+                scale = np.clip(scale, *WIDTH)
                 a, b = lattice[i, j], lattice[i + di, j + dj]
                 streets[(kind, i, j)] = (_bowed(a, b, bow, warp), float(scale))
             r = np.random.default_rng([seed, 134, i, j])

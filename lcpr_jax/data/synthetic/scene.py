@@ -625,10 +625,14 @@ def _organic_frontage(b, trees, rng, line, side, front, style, layout, ok):
         s += width
 
 
-def _organic_furniture(b, trees, parking, lamps, rng, line, scale, street, ok):
+def _organic_furniture(b, trees, parking, lamps, rng, line, scale, street, roads):
     """Poles, street trees and parking slots along both sides of a curved street, clear of
     its junctions; slots carry the street's width scale (World.parking's 7th column)."""
     margin = scale * street.frontage + 3.0
+
+    def ok(points, limit):
+        return roads.query(points)[0] >= limit
+
     tree_lined = scale >= 1.05 and rng.random() < 0.6
     parkable_street = scale >= organic.NARROW
     for side in (-1.0, 1.0):
@@ -656,7 +660,8 @@ def _organic_furniture(b, trees, parking, lamps, rng, line, scale, street, ok):
         while s < line.length - margin:
             p, out, yaw = at(s, street.parking)
             parkable = parkable_street and rng.random() < 0.7
-            if ok(p, street.parking - 0.5)[0]:
+            # On its own street's parking line as the ground has it (not where two meet).
+            if abs(roads.query(p)[0][0] - street.parking) < 0.2:
                 parking.append((p[0, 0], p[0, 1], yaw[0], *out[0], parkable, scale))
             s += 6.0
 
@@ -694,7 +699,7 @@ def build_urban_organic(seed: int, route: Route, layout: Layout) -> World:
             else:
                 front = scale * street.frontage
                 _organic_frontage(b, trees, rng, line, side, front, style, layout, ok)
-        _organic_furniture(b, trees, parking, lamps, rng, line, scale, street, ok)
+        _organic_furniture(b, trees, parking, lamps, rng, line, scale, street, roads)
     parking = np.array(parking, np.float64).reshape(-1, 7)
     return _finish("urban", seed, b, trees, parking, roads, route, lamps, layout=layout)
 
