@@ -42,8 +42,8 @@ def plan_route(
     preset = get_preset(preset_name)
     town = get_layout(layout or preset.layout)
     # Canals stay level (water); towns get hills.
-    amplitude = 0.0 if preset.world == "waterway" else 2.2
-    hills = Terrain(seed, amplitude=amplitude, kerb=town.street.kerb)
+    amplitude = 0.0 if preset.world == "waterway" else town.hills
+    hills = Terrain(seed, amplitude=amplitude, kerb=town.street.kerb, camber=town.camber)
     if route_file is not None:
         route = routes.route_from_poses(routes.read_kitti_poses(route_file), num_frames)
         route.terrain = hills
@@ -81,7 +81,7 @@ def lidar_poses(route: routes.Route) -> np.ndarray:
         rng = np.random.default_rng([route.terrain.seed, 707])
         pitch, roll = tilt(route.terrain, route.positions, route.yaw, lateral, rng)
         ground = route.terrain.height(route.positions)
-        ground = ground + street_profile(np.abs(lateral), route.terrain.kerb)
+        ground = ground + street_profile(np.abs(lateral), route.terrain.kerb, route.terrain.camber)
     cy, sy = np.cos(route.yaw), np.sin(route.yaw)
     cp, sp = np.cos(pitch), np.sin(pitch)
     cr, sr = np.cos(roll), np.sin(roll)

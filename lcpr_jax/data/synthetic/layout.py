@@ -58,6 +58,8 @@ class Layout:
     setback: tuple = (0.35, 4.0)  # chance of a front garden, its deepest metres
     plan: str = "grid"
     recesses: bool = False
+    hills: float = 2.2  # metres: amplitude of the terrain (terrain.Terrain)
+    camber: float = 0.02  # the road's fall from its crown to the gutter (terrain.CAMBER)
 
 
 RESIDENTIAL = Street(2, 3.0, 5.5, 7.5, 8.0, 4.4, 6.0, 6.6)
@@ -77,7 +79,8 @@ LAYOUTS = {
         gap_chance=0.3,
         setback=(0.85, 9.0),
     ),
-    # Streets 0.8-1.3 times this cross section (organic.WIDTH); fronts jog back by up to 1.5 m.
+    # Streets 0.8-1.3 times this cross section (organic.WIDTH); fronts jog back by up to
+    # 1.5 m.
     "organic": Layout(
         Street(2, 3.0, 5.3, 7.1, 7.4, 4.3, 5.9, 6.5),
         gaps=(40.0, 70.0),
@@ -86,6 +89,7 @@ LAYOUTS = {
         setback=(0.4, 1.5),
         plan="organic",
         recesses=True,
+        camber=0.03,  # setts and old asphalt drain by 3 % (the car rolls with it)
     ),
 }
 DEFAULT_LAYOUT = "residential"

@@ -23,9 +23,17 @@ class Terrain:
     `amplitude` 0 gives flat ground (waterways: the water must stay level).
     """
 
-    def __init__(self, seed: int, amplitude: float = 2.2, waves: int = 4, kerb: float = CURB_AT):
+    def __init__(
+        self,
+        seed: int,
+        amplitude: float = 2.2,
+        waves: int = 4,
+        kerb: float = CURB_AT,
+        camber: float = CAMBER,
+    ):
         self.seed = seed
         self.kerb = kerb  # the street's curb (layout.Street.kerb), metres from its centre
+        self.camber = camber  # the road's fall from crown to gutter (layout.Layout.camber)
         rng = np.random.default_rng([seed, 808])
         angle = rng.uniform(0, 2 * np.pi, waves)
         k = 2 * np.pi / rng.uniform(150.0, 450.0, waves)
@@ -44,11 +52,11 @@ class Terrain:
         return (np.cos(arg) * self.amp) @ self.k
 
 
-def street_profile(d, kerb: float = CURB_AT) -> np.ndarray:
+def street_profile(d, kerb: float = CURB_AT, camber: float = CAMBER) -> np.ndarray:
     """Height [n] of the street's cross section at distance `d` [n] from its centre line:
-    crown, 2 % camber down to the gutter at `kerb`, a 15 cm curb, then the sidewalk."""
+    crown, `camber` (2 %) down to the gutter at `kerb`, a 15 cm curb, then the sidewalk."""
     d = np.asarray(d, np.float64)
-    road = -CAMBER * np.minimum(d, kerb)
+    road = -camber * np.minimum(d, kerb)
     curb = CURB_HEIGHT * np.clip((d - kerb) / CURB_WIDTH + 0.5, 0.0, 1.0)
     return road + curb
 
@@ -57,7 +65,8 @@ def ground_height(world_kind: str, terrain: Terrain, roads, xy) -> np.ndarray:
     """Ground height [n] at xy [n, 2]: hills plus, in towns, the street profile."""
     z = terrain.height(xy)
     if world_kind == "urban" and roads is not None:
-        z = z + street_profile(roads.query(np.asarray(xy, np.float64))[0], terrain.kerb)
+        d = roads.query(np.asarray(xy, np.float64))[0]
+        z = z + street_profile(d, terrain.kerb, terrain.camber)
     return z
 
 
@@ -96,7 +105,7 @@ def pose_tilt(terrain: Terrain, xy, yaw, lateral, rng) -> tuple[np.ndarray, np.n
     left = np.stack([-np.sin(yaw), np.cos(yaw)], 1)
     pitch = -np.arctan(np.einsum("nd,nd->n", grad, fwd))  # nose up on an uphill road
     # Camber: the road falls away from the crown, to the right when right of centre.
-    camber = CAMBER * np.sign(lateral) * (np.abs(lateral) < terrain.kerb)
+    camber = terrain.camber * np.sign(lateral) * (np.abs(lateral) < terrain.kerb)
     roll = np.arctan(np.einsum("nd,nd->n", grad, left) + camber)
     noise = np.deg2rad(SUSPENSION_DEG) * rng.standard_normal((2, len(yaw)))
     return pitch + noise[0], roll + noise[1]
