@@ -66,6 +66,14 @@ def test_organic_town_has_revisits_and_nothing_on_the_road(town):
     # The rig stays in its lane: on the road of the street it drives, far from the houses.
     d_route = world.roads.query(pos)[0]
     assert d_route.max() < street.kerb - 1.0
+    # Setts: the road falls 3 % from its crown to the gutter (2 % in the other layouts).
+    assert route.terrain.camber == get_layout("organic").camber == 0.03
+    probe = pos[::5] + np.random.default_rng(0).normal(0.0, 2.0, (len(pos[::5]), 2))
+    d = world.roads.query(probe)[0]
+    road = d < street.kerb - 0.3
+    fall = world.ground_height(probe) - route.terrain.height(probe)
+    assert road.sum() > 20
+    np.testing.assert_allclose(fall[road], -0.03 * d[road], atol=1e-9)
     # Parked cars only on streets wide enough, slots at the street's own parking line.
     slots = world.parking
     assert slots.shape[1] == 7 and (slots[slots[:, 5] > 0, 6] >= 1.0).all()

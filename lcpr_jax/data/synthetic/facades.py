@@ -46,7 +46,8 @@ def add_recessed_house(b, centre, along, depth, yaw, height, colour, roof, param
     half = along / 2
     recess = rng.uniform(0.3, 0.7)  # window wall behind the piers' faces
     floors = max(int(height // floor_h), 1)
-    attic = floors >= 3 and rng.random() < 0.3
+    room = depth - recess - 1.0  # deepest a doorway or an attic's setback may go
+    attic = floors >= 3 and rng.random() < 0.3 and room > 2.5
     top = height - floor_h if attic else height
     # Piers between the window columns: shading puts the panes at 0.1-0.9 (ground floor)
     # and 0.25-0.72 (upper) of each spacing along u = -x n_y + y n_x (n: the face's normal).
@@ -64,7 +65,7 @@ def add_recessed_house(b, centre, along, depth, yaw, height, colour, roof, param
         if k == 0 or k == len(edges) - 1:  # corner piers, 0.45 m wide
             t0, t1 = (-half, 0.45 - half) if k == 0 else (half - 0.45, half)
         box(t0, t1, 0.0, recess + 0.05, 0.0, top, par=blank)
-    ground = floor_h if height > floor_h + 1.0 else 0.0
+    ground = floor_h if height > floor_h + 1.0 and room > 0.5 else 0.0
     box(-half, half, recess, depth, ground, top)
     if attic:
         box(-half, half, recess + rng.uniform(1.5, 2.5), depth, top, height)
@@ -78,6 +79,7 @@ def add_recessed_house(b, centre, along, depth, yaw, height, colour, roof, param
             extra = np.where(rng.random(bays) < 0.25, rng.uniform(0.9, 1.6, bays), 0.0)
             if not extra.any():
                 extra[rng.integers(bays)] = rng.uniform(0.9, 1.6)
+        extra = np.minimum(extra, room)
         start = 0
         for k in range(1, bays + 1):  # runs of bays with the same depth: one box each
             if k == bays or extra[k] != extra[start]:
