@@ -16,6 +16,7 @@ from lcpr_jax.data.synthetic.layout import get_layout
 from lcpr_jax.data.synthetic.organic import WIDTH, network
 from lcpr_jax.data.synthetic.scene import build_world
 from lcpr_jax.data.synthetic.sensors import RayScene
+from lcpr_jax.errors import ConfigError
 
 TINY = dict(azimuth_steps=256, image_size=(47, 155), progress=False, contact_sheet=False)
 
@@ -116,7 +117,7 @@ def test_recessed_fronts_have_depth_the_laser_enters():
     assert np.percentile(deep_t, 90) - np.percentile(deep_t, 10) > 0.3
 
 
-def test_recesses_are_an_option_for_other_layouts(tmp_path):
+def test_recesses_camber_and_hills_are_options_for_other_layouts(tmp_path):
     generate(tmp_path / "flat", "00", "urban-loop", 2, 1, **TINY)
     generate(tmp_path / "deep", "00", "urban-loop", 2, 1, facade_recesses=True, **TINY)
     seq = [tmp_path / name / "sequences" / "00" for name in ("flat", "deep")]
@@ -124,6 +125,14 @@ def test_recesses_are_an_option_for_other_layouts(tmp_path):
     assert "facade_recesses" not in records[0] and records[1]["facade_recesses"] is True
     scans = [np.fromfile(s / "velodyne" / "000000.bin", np.float32) for s in seq]
     assert scans[0].tobytes() != scans[1].tobytes()
+    # Camber and hills are options too: recorded, and the rig rides the other ground.
+    generate(tmp_path / "hilly", "00", "urban-loop", 2, 1, camber=0.03, hills=3.0, **TINY)
+    record = json.loads((tmp_path / "hilly" / "sequences" / "00" / "synthetic.json").read_text())
+    assert (record["camber"], record["hills"]) == (0.03, 3.0) and "camber" not in records[0]
+    poses = [(tmp_path / n / "poses" / "00.txt").read_text() for n in ("flat", "hilly")]
+    assert poses[0] != poses[1]
+    with pytest.raises(ConfigError, match="camber 0.5"):
+        generate(tmp_path / "bad", "00", "urban-loop", 2, 1, camber=0.5, **TINY)
     # The same town: recesses change the fronts, not where the houses stand.
     route = plan_route("urban-loop", 2, 60)
     layout = get_layout("residential")

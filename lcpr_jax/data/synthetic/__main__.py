@@ -72,6 +72,21 @@ def main(argv=None) -> int:
         "balconies (default: the layout's, on in organic towns only)",
     )
     parser.add_argument(
+        "--camber",
+        type=float,
+        default=None,
+        metavar="FALL",
+        help="the road's fall from its crown to the gutter, e.g. 0.03 for 3 %% (default: the "
+        "layout's, 0.02; organic 0.03); the car rolls with it",
+    )
+    parser.add_argument(
+        "--hills",
+        type=float,
+        default=None,
+        metavar="METRES",
+        help="amplitude of the town's hills (default: the layout's, 2.2)",
+    )
+    parser.add_argument(
         "--lens-distortion",
         default=None,
         metavar="K1,K2[,P1,P2,K3]",
@@ -121,6 +136,8 @@ def main(argv=None) -> int:
                 facade_recesses=None
                 if args.facade_recesses is None
                 else args.facade_recesses == "on",
+                camber=args.camber,
+                hills=args.hills,
                 distortion=distortion,
                 image_size=image_size,
                 progress=not args.no_progress,

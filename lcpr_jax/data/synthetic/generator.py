@@ -14,7 +14,7 @@ import numpy as np
 from lcpr_jax.data.synthetic import routes, writer
 from lcpr_jax.data.synthetic.calib import LIDAR_HEIGHT, cam2_in_velo
 from lcpr_jax.data.synthetic.camera_effects import pass_look
-from lcpr_jax.data.synthetic.layout import get_layout
+from lcpr_jax.data.synthetic.layout import Layout, get_layout
 from lcpr_jax.data.synthetic.lidar import SWEEP_SECONDS
 from lcpr_jax.data.synthetic.organic import organic_loop
 from lcpr_jax.data.synthetic.presets import CONDITIONS, get_preset
@@ -38,9 +38,9 @@ def plan_route(
     preset_name: str, seed: int, num_frames: int, route_file=None, layout: str | None = None
 ) -> routes.Route:
     """Where each frame is taken, without rendering anything (cheap; used by tests too).
-    `layout` (a name in layout.LAYOUTS) overrides the preset's town layout."""
+    `layout` (a name in layout.LAYOUTS, or a Layout) overrides the preset's town layout."""
     preset = get_preset(preset_name)
-    town = get_layout(layout or preset.layout)
+    town = layout if isinstance(layout, Layout) else get_layout(layout or preset.layout)
     # Canals stay level (water); towns get hills.
     amplitude = 0.0 if preset.world == "waterway" else town.hills
     hills = Terrain(seed, amplitude=amplitude, kerb=town.street.kerb, camber=town.camber)
@@ -146,6 +146,8 @@ def generate(
     sensor: str = "real",
     layout: str | None = None,
     facade_recesses: bool | None = None,
+    camber: float | None = None,
+    hills: float | None = None,
     distortion=None,
     progress: bool = True,
     contact_sheet: bool = True,
@@ -168,7 +170,9 @@ def generate(
     `layout` (a name in layout.LAYOUTS: residential, arterial, suburban) overrides the
     preset's town layout. `facade_recesses` True / False gives every house front depth
     (piers, recessed windows and doorways, balconies: facades.py) or flat boxes; None
-    (default): the layout's own (on in organic towns only). `distortion` (k1, k2[, p1,
+    (default): the layout's own (on in organic towns only). `camber` (the road's fall from
+    crown to gutter, 0.02 = 2 %, 3 % in organic towns) and `hills` (metres, 2.2) override
+    the layout's ground likewise. `distortion` (k1, k2[, p1,
     p2, k3], OpenCV's) renders the images through a distorting lens and writes
     `distortion.txt` (K2, D2) beside calib.txt, whose P2 stays the undistorted pinhole;
     None (default): rectified images as KITTI's.
@@ -186,8 +190,19 @@ def generate(
     lidar = LidarSpec.for_sensor(sensor, beams, azimuth_steps)  # also checks the sensor
     town = layout or spec.layout
     town_layout = get_layout(town)  # also checks the name
+    # Options left at None keep the layout's own and are not recorded (older records stay).
+    options = {}
     if facade_recesses is not None:
-        town_layout = dataclasses.replace(town_layout, recesses=bool(facade_recesses))
+        options["recesses"] = bool(facade_recesses)
+    if camber is not None:
+        if not 0.0 <= float(camber) <= 0.08:
+            raise ConfigError(f"synthetic camber {camber}: expected a fall of 0 to 0.08 (8 %)")
+        options["camber"] = float(camber)
+    if hills is not None:
+        if not 0.0 <= float(hills) <= 10.0:
+            raise ConfigError(f"synthetic hills {hills}: expected 0 to 10 metres")
+        options["hills"] = float(hills)
+    town_layout = dataclasses.replace(town_layout, **options)
     args = dict(
         preset=preset,
         seed=seed,
@@ -201,13 +216,13 @@ def generate(
         distortion=None if distortion is None else list(camera_distortion(distortion)),
         route_file=None if route_file is None else os.path.basename(route_file),
     )
-    if facade_recesses is not None:  # recorded only when set (older records stay the same)
-        args["facade_recesses"] = bool(facade_recesses)
+    names = {"recesses": "facade_recesses", "camber": "camber", "hills": "hills"}
+    args.update({names[k]: v for k, v in options.items()})
     paths = writer.sequence_paths(root, sequence)
     _check_folder(paths)
     directions = lidar.directions()  # also checks the beam count
     camera = Camera(image_size, distortion)
-    route = plan_route(preset, seed, num_frames, route_file, town)
+    route = plan_route(preset, seed, num_frames, route_file, town_layout)
     world = build_world(spec.world, seed, route, grid=route_file is None, layout=town_layout)
     _prepare_folder(paths, args)
     writer.write_calib(paths["calib"], image_size)
