@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: demo test test-slow lint format bench setup system-deps clean-demo
+.PHONY: demo test test-slow lint format bench bench-deps setup system-deps clean-demo
 
 setup: $(STAMP)
 
@@ -36,11 +36,18 @@ format: $(STAMP)
 	$(VENV)/bin/ruff format .
 	$(VENV)/bin/ruff check --fix .
 
-bench: $(STAMP)
-	$(PY) bench/bench_ops.py
-	$(PY) bench/bench_model.py
-	$(PY) bench/bench_baselines.py
-	$(PY) bench/bench_loop_detector.py
+# jemalloc for the benches (scripts/with_jemalloc.sh says why); optional: without it they
+# run with the system malloc and say so.
+bench-deps:
+	@ldconfig -p 2>/dev/null | grep -q 'libjemalloc.so.2' || { [ "$$(id -u)" = "0" ] && command -v apt-get >/dev/null && (apt-get install -y -qq libjemalloc2 >/dev/null 2>&1 || (apt-get update -qq >/dev/null && apt-get install -y -qq libjemalloc2 >/dev/null)); } || true
+
+WITH_JEMALLOC := bash scripts/with_jemalloc.sh
+
+bench: $(STAMP) bench-deps
+	$(WITH_JEMALLOC) $(PY) bench/bench_ops.py
+	$(WITH_JEMALLOC) $(PY) bench/bench_model.py
+	$(WITH_JEMALLOC) $(PY) bench/bench_baselines.py
+	$(WITH_JEMALLOC) $(PY) bench/bench_loop_detector.py
 
 clean-demo:
 	rm -rf runs/demo

@@ -28,6 +28,15 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
+def malloc_in_use() -> str:
+    """ "jemalloc" when this process runs with it (scripts/with_jemalloc.sh), else "system"."""
+    try:
+        maps = Path("/proc/self/maps").read_text()
+    except OSError:
+        return "unknown"
+    return "jemalloc" if "libjemalloc" in maps else "system"
+
+
 def _random_variables(model, data_config, seed=0):
     import jax
     import jax.numpy as jnp
@@ -110,6 +119,7 @@ def bench(variant: str, db_size: int, frames: int, workdir: str | None) -> dict:
         "total_min_ms": round(1000 * min(total), 2),
         "cpu_min_ms": round(1000 * min(cpu), 2),
         "load": round(os.getloadavg()[0], 1),
+        "malloc": malloc_in_use(),
         "target_ms": 50,  # issue 18: under 50 ms a frame at paper size on the idle CPU
     }
 

@@ -168,6 +168,15 @@ class PeakRss:
         self.peak_mib = max(self.peak_mib, self.now_mib())
 
 
+def malloc_in_use() -> str:
+    """ "jemalloc" when this process runs with it (scripts/with_jemalloc.sh), else "system"."""
+    try:
+        maps = Path("/proc/self/maps").read_text()
+    except OSError:
+        return "unknown"
+    return "jemalloc" if "libjemalloc" in maps else "system"
+
+
 def matmul_peaks(reps: int = 3) -> dict:
     """GFLOP/s of an fp32 4096x1024x1024 matmul in each framework (best of `reps`)."""
     rng = np.random.default_rng(0)
@@ -375,13 +384,15 @@ def main():
     result = {
         "config": args.config,
         "threads_torch": torch.get_num_threads(),
+        "malloc": malloc_in_use(),
         "peak_gflops": {name: round(v, 1) for name, v in peak.items()},
         "peak_gflops_before_after": {
             name: [round(peaks_before[name], 1), round(peaks_after[name], 1)] for name in peak
         },
     }
     print(
-        f"\n{args.config}: {jax.devices()[0].device_kind}, torch threads {torch.get_num_threads()}"
+        f"\n{args.config}: {jax.devices()[0].device_kind}, "
+        f"torch threads {torch.get_num_threads()}, malloc {malloc_in_use()}"
     )
     print(
         f"fp32 4096x1024x1024 matmul peak in this run: JAX {peak['jax']:.1f}, "

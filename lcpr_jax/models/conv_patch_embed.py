@@ -2,7 +2,9 @@
 
 import flax.linen as nn
 import jax
+from jax import lax
 
+from lcpr_jax.models.batch_norm import fold_batch_norm
 from lcpr_jax.models.init import layer_init
 
 
@@ -29,9 +31,10 @@ class ConvPatchEmbed(nn.Module):
     def __call__(self, images: jax.Array, train: bool = False) -> jax.Array:
         """float32 `[B, H, W, 3]` -> tokens `[B, (H/2/P) * (W/2/P), D]` in raster order."""
         x = images
+        fold = not train and not self.is_initializing()
         for i, stride in enumerate((2, 1, 1)):
             # Explicit padding 1 (not "SAME") so stride 2 pads like PyTorch's padding=1.
-            x = nn.Conv(
+            conv = nn.Conv(
                 self.channels,
                 (3, 3),
                 strides=(stride, stride),
@@ -39,14 +42,25 @@ class ConvPatchEmbed(nn.Module):
                 use_bias=False,
                 name=f"conv{i}",
                 **layer_init(self.init_scheme, 9 * x.shape[-1]),
-            )(x)
-            x = nn.BatchNorm(
+            )
+            bn = nn.BatchNorm(
                 use_running_average=not train,
                 momentum=self.bn_momentum,
                 axis_name=self.axis_name,
                 name=f"bn{i}",
-            )(x)
-            x = nn.relu(x)
+            )
+            if fold:  # eval: the BatchNorm folded into the kernel (models/batch_norm.py)
+                kernel, offset = fold_batch_norm(conv.variables["params"]["kernel"], bn)
+                x = lax.conv_general_dilated(
+                    x,
+                    kernel,
+                    (stride, stride),
+                    ((1, 1), (1, 1)),
+                    dimension_numbers=("NHWC", "HWIO", "NHWC"),
+                )
+                x = nn.relu(x + offset)
+            else:
+                x = nn.relu(bn(conv(x)))
         b, h, w, c = x.shape
         p = self.patch_size
         if h % p or w % p:

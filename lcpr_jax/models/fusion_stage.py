@@ -4,6 +4,7 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
+from lcpr_jax.models.batch_norm import bn_affine, fold_affine_before, fold_batch_norm
 from lcpr_jax.models.init import layer_init
 
 
@@ -68,10 +69,13 @@ class IRFFN(nn.Module):
             )
         )
         conv = DepthwiseConv1D(self.kernel_size, self.init_scheme, name="dwconv")
-        h = bn("bn2")(nn.gelu(h + conv(h), approximate=False))
-        h = bn("bn3")(
-            nn.Dense(self.dim, use_bias=False, name="fc2", **layer_init(self.init_scheme, hidden))(
-                h
-            )
-        )
-        return x + h
+        h = nn.gelu(h + conv(h), approximate=False)
+        fc2 = nn.Dense(self.dim, use_bias=False, name="fc2", **layer_init(self.init_scheme, hidden))
+        bn2, bn3 = bn("bn2"), bn("bn3")
+        if not train and not self.is_initializing():
+            # Eval: bn2 and bn3 folded into fc2's kernel (models/batch_norm.py). (bn1 is not:
+            # the depthwise conv's zero padding sits between it and any product.)
+            w, offset = fold_affine_before(*bn_affine(bn2), fc2.variables["params"]["kernel"])
+            w, b3 = fold_batch_norm(w, bn3)
+            return x + (h @ w + (offset * bn_affine(bn3)[0] + b3))
+        return x + bn3(fc2(bn2(h)))

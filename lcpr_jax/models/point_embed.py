@@ -7,6 +7,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
+from lcpr_jax.models.batch_norm import fold_batch_norm, small_matmul
 from lcpr_jax.models.init import layer_init
 from lcpr_jax.ops import farthest_point_sample, gather_points, knn_indices
 from lcpr_jax.ops.matmul import dense_dot_general, rows_matmul
@@ -67,15 +68,6 @@ class SampleAndGroup(nn.Module):
                 h = dense(h)
             h = nn.relu(bn(h))
         return centres, jnp.max(h, axis=2)
-
-
-def fold_batch_norm(kernel: jax.Array, bn: nn.BatchNorm) -> tuple[jax.Array, jax.Array]:
-    """An eval-mode BatchNorm after a bias-free Dense as (kernel * a, b): `bn(x @ kernel)`
-    equals `x @ (kernel * a) + b` up to rounding, with `a = scale / sqrt(var + eps)` and
-    `b = bias - mean * a` from `bn`'s variables (bound; read, not called)."""
-    v = bn.variables
-    a = lax.rsqrt(v["batch_stats"]["var"] + bn.epsilon) * v["params"]["scale"]
-    return kernel * a, v["params"]["bias"] - v["batch_stats"]["mean"] * a
 
 
 def _folded_eval(inputs, nbr_idx, centre_idx, denses, bns):
@@ -164,18 +156,24 @@ class PointEmbed(nn.Module):
     def __call__(self, points: jax.Array, train: bool = False):
         """float32 `[B, N, 3]` -> (tokens `[B, S2, D]`, centres `[B, S2, 3]`), in FPS order."""
         f = points
+        fold = not train and not self.is_initializing()
         for i, dim in enumerate(self.mlp_dims):
             init = layer_init(self.init_scheme, f.shape[-1])
-            f = nn.Dense(
+            dense = nn.Dense(
                 dim, use_bias=False, dot_general=dense_dot_general, name=f"mlp{i}", **init
-            )(f)
-            f = nn.BatchNorm(
+            )
+            bn = nn.BatchNorm(
                 use_running_average=not train,
                 momentum=self.bn_momentum,
                 axis_name=self.axis_name,
                 name=f"bn{i}",
-            )(f)
-            f = nn.relu(f)
+            )
+            if fold:  # eval: BatchNorm folded into the kernel (models/batch_norm.py)
+                kernel, offset = fold_batch_norm(dense.variables["params"]["kernel"], bn)
+                f = small_matmul(f, kernel) if f.shape[-1] <= 4 else rows_matmul(f, kernel)
+                f = nn.relu(f + offset)
+            else:
+                f = nn.relu(bn(dense(f)))
         xyz = points
         for s, (num, dims) in enumerate(zip(self.num_centres, self.stage_dims, strict=True)):
             xyz, f = SampleAndGroup(
@@ -188,7 +186,11 @@ class PointEmbed(nn.Module):
                 self.init_scheme,
                 name=f"stage{s}",
             )(xyz, f, train)
-        tokens = f + nn.Dense(self.token_dim, name="pos", **layer_init(self.init_scheme, 3))(xyz)
+        pos = nn.Dense(self.token_dim, name="pos", **layer_init(self.init_scheme, 3))
+        if fold:  # the same Dense 3 -> D as multiply-adds (models/batch_norm.small_matmul)
+            v = pos.variables["params"]
+            return f + (small_matmul(xyz, v["kernel"]) + v["bias"]), xyz
+        tokens = f + pos(xyz)
         return tokens, xyz
 
 

@@ -6,7 +6,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from lcpr_jax.models.point_embed import fold_batch_norm, max_by_halves
+from lcpr_jax.models.batch_norm import fold_batch_norm
+from lcpr_jax.models.point_embed import max_by_halves
 
 
 @pytest.mark.parametrize("n", [1, 2, 5, 32, 33])
