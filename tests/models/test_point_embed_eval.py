@@ -53,3 +53,18 @@ def test_folded_batch_norm_matches_dense_then_batch_norm():
     folded = m.apply(variables, x, fold=True)
     np.testing.assert_allclose(folded, plain, rtol=1e-5, atol=1e-5)
     assert np.any(np.asarray(plain) < 0)  # the slopes' signs matter here
+
+
+def test_small_matmul_and_affine_fold_match_the_plain_products():
+    from lcpr_jax.models.batch_norm import fold_affine_before, small_matmul
+
+    rng = np.random.default_rng(1)
+    x = jnp.asarray(rng.standard_normal((2, 50, 3)), jnp.float32)
+    kernel = jnp.asarray(rng.standard_normal((3, 8)), jnp.float32)
+    np.testing.assert_allclose(small_matmul(x, kernel), x @ kernel, rtol=1e-5, atol=1e-6)
+    h = jnp.asarray(rng.standard_normal((40, 5)), jnp.float32)
+    a = jnp.asarray([-1.5, 0.5, 2.0, -0.1, 1.0], jnp.float32)
+    b = jnp.asarray(rng.standard_normal(5), jnp.float32)
+    w = jnp.asarray(rng.standard_normal((5, 4)), jnp.float32)
+    folded, offset = fold_affine_before(a, b, w)
+    np.testing.assert_allclose(h @ folded + offset, (h * a + b) @ w, rtol=1e-5, atol=1e-5)
