@@ -29,7 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
 def malloc_in_use() -> str:
-    """ "jemalloc" when this process runs with it (scripts/with_jemalloc.sh), else "system"."""
+    """The malloc of this process: jemalloc (scripts/with_jemalloc.sh) or system."""
     try:
         maps = Path("/proc/self/maps").read_text()
     except OSError:
@@ -60,8 +60,9 @@ def _random_variables(model, data_config, seed=0):
     )
 
 
-def bench(variant: str, db_size: int, frames: int, workdir: str | None) -> dict:
+def bench(variant: str, db_size: int, frames: int, workdir: str | None, plain: bool) -> dict:
     from configs.default import get_config
+    from lcpr_jax.embed import make_forward
     from lcpr_jax.evaluation.loop_detector import LoopDetector
     from lcpr_jax.models import build_model, descriptor_dim
 
@@ -87,10 +88,19 @@ def bench(variant: str, db_size: int, frames: int, workdir: str | None) -> dict:
     t0 = time.perf_counter()
     det.describe(image, scan)  # compiles the forward
     compile_s = time.perf_counter() - t0
-    pre, emb, search, total = [], [], [], []
-    cpu = []  # this process's CPU time a frame (all threads): steadier on a shared machine
     import jax
 
+    # --plain: the one-executable forward (embed.make_forward) timed after each frame's, to
+    # compare it with the detector's (embed.BranchParallelForward for LCPRNet) side by side.
+    plain_forward = make_forward(build_model(model_config)) if plain else None
+    plain_emb, plain_diff = [], None
+    if plain_forward is not None:
+        images, points = det.preprocess(image, scan)
+        a = np.asarray(plain_forward(det._variables, images, points))
+        b = np.asarray(det._forward(det._variables, images, points))
+        plain_diff = float(np.abs(a - b).max())
+    pre, emb, search, total = [], [], [], []
+    cpu = []  # this process's CPU time a frame (all threads): steadier on a shared machine
     for _ in range(frames):
         c0 = time.process_time()
         t0 = time.perf_counter()
@@ -105,12 +115,17 @@ def bench(variant: str, db_size: int, frames: int, workdir: str | None) -> dict:
         emb.append(t2 - t1)
         search.append(t3 - t2)
         total.append(t3 - t0)
+        if plain_forward is not None:
+            t0 = time.perf_counter()
+            jax.block_until_ready(plain_forward(det._variables, images, points))
+            plain_emb.append(time.perf_counter() - t0)
     ms = lambda xs: 1000 * float(np.median(xs))  # noqa: E731
-    return {
+    row = {
         "config": config_name,
         "descriptor_dim": dim,
         "database": db_size,
         "frames": frames,
+        "forward": type(det._forward).__name__,
         "compile_s": round(compile_s, 2),
         "preprocess_ms": round(ms(pre), 2),
         "embed_ms": round(ms(emb), 2),
@@ -122,6 +137,14 @@ def bench(variant: str, db_size: int, frames: int, workdir: str | None) -> dict:
         "malloc": malloc_in_use(),
         "target_ms": 50,  # issue 18: under 50 ms a frame at paper size on the idle CPU
     }
+    if plain_forward is not None:
+        row.update(
+            embed_plain_ms=round(ms(plain_emb), 2),
+            embed_min_ms=round(1000 * min(emb), 2),
+            embed_plain_min_ms=round(1000 * min(plain_emb), 2),
+            plain_max_difference=plain_diff,
+        )
+    return row
 
 
 def main():
@@ -130,10 +153,15 @@ def main():
     parser.add_argument("--db", type=int, default=10_000, help="database frames")
     parser.add_argument("--frames", type=int, default=10, help="timed frames per variant")
     parser.add_argument("--workdir", default=None, help="a trained run instead of random weights")
+    parser.add_argument(
+        "--plain",
+        action="store_true",
+        help="also time the one-executable forward after each frame (embed_plain_ms)",
+    )
     args = parser.parse_args()
     import jax
 
-    rows = [bench(v, args.db, args.frames, args.workdir) for v in args.variants]
+    rows = [bench(v, args.db, args.frames, args.workdir, args.plain) for v in args.variants]
     print(f"loop detector per frame, {jax.devices()[0].platform}, database {args.db} frames")
     print(
         "| config | D | preprocess ms | embed ms | search ms | total ms | min total ms "
@@ -146,6 +174,14 @@ def main():
             f"| {r['search_ms']} | {r['total_ms']} | {r['total_min_ms']} | {r['cpu_min_ms']} "
             f"| {r['load']} | {r['compile_s']} |"
         )
+    for r in rows:
+        if "embed_plain_ms" in r:
+            print(
+                f"{r['config']}: embed {r['embed_ms']} ms median ({r['forward']}), one-executable "
+                f"forward {r['embed_plain_ms']} ms, alternated frame by frame; fastest "
+                f"{r['embed_min_ms']} / {r['embed_plain_min_ms']} ms; descriptors differ by "
+                f"{r['plain_max_difference']:.1e}"
+            )
     print(json.dumps({"bench": "loop_detector", "device": jax.devices()[0].platform, "rows": rows}))
 
 

@@ -169,7 +169,7 @@ class PeakRss:
 
 
 def malloc_in_use() -> str:
-    """ "jemalloc" when this process runs with it (scripts/with_jemalloc.sh), else "system"."""
+    """The malloc of this process: jemalloc (scripts/with_jemalloc.sh) or system."""
     try:
         maps = Path("/proc/self/maps").read_text()
     except OSError:

@@ -35,6 +35,46 @@ def make_forward(apply_fn_or_model, method: str | None = None) -> Callable:
     return jax.jit(forward)
 
 
+class BranchParallelForward:
+    """`make_forward(model)`'s function, the image and point parts run at the same time.
+
+    For a model with `image_part`, `point_part` and `fusion_part` (LCPRNet with all three
+    branches): XLA's CPU runtime ran one forward's ops almost one after the other, so at
+    batch 1 the second core idled through the point part's FPS and kNN loops; here the image
+    part is one jitted call on a worker thread (JAX releases the GIL while it runs) while
+    the calling thread runs the point part, then the fusion part and the global descriptor
+    run on the caller. Descriptors equal make_forward's (the same ops; 0.0 difference at
+    paper size). Eval mode only (the loop detector's case); no extra inputs.
+    """
+
+    def __init__(self, model):
+        from concurrent.futures import ThreadPoolExecutor
+
+        def fuse(m, image_tokens, image_raw, point_tokens, centres, point_raw):
+            raw = {**image_raw, **point_raw}
+            raw["fusion"] = m.fusion_part(image_tokens, point_tokens, centres, False)
+            return m.global_descriptor(raw)
+
+        self._image = jax.jit(lambda v, x: model.apply(v, x, False, method="image_part"))
+        self._points = jax.jit(lambda v, x: model.apply(v, x, False, method="point_part"))
+        self._fuse = jax.jit(lambda v, *parts: model.apply(v, *parts, method=fuse))
+        self._pool = ThreadPoolExecutor(1, thread_name_prefix="image_part")
+
+    @staticmethod
+    def applies_to(model) -> bool:
+        """Whether `model` has the three parts and all three branches."""
+        parts = all(hasattr(model, n) for n in ("image_part", "point_part", "fusion_part"))
+        return parts and set(getattr(model, "branches", ())) == {"image", "points", "fusion"}
+
+    def __call__(self, variables, images, points, **extra):
+        if extra:
+            raise ValueError(f"BranchParallelForward: no extra inputs, got {sorted(extra)}")
+        image = self._pool.submit(lambda: jax.block_until_ready(self._image(variables, images)))
+        point_tokens, centres, point_raw = self._points(variables, points)
+        image_tokens, image_raw = image.result()
+        return self._fuse(variables, image_tokens, image_raw, point_tokens, centres, point_raw)
+
+
 def _is_module(obj) -> bool:
     return hasattr(obj, "apply") and hasattr(obj, "init")
 

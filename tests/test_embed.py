@@ -58,3 +58,21 @@ def test_embed_rejects_cache_of_other_size(cache):
     other = get_config().data
     with pytest.raises(DataError, match="image_size"):
         embed_sequence(lambda v, i, p: i.mean((1, 2)), {}, c, other, progress=False)
+
+
+def test_branch_parallel_forward_equals_the_plain_forward():
+    from lcpr_jax.embed import BranchParallelForward
+    from lcpr_jax.models import build_model
+    from tests.models.helpers import random_inputs, random_variables
+
+    config = get_config("tiny")
+    model = build_model(config.model)
+    assert BranchParallelForward.applies_to(model)
+    assert not BranchParallelForward.applies_to(build_model(get_config("tiny+concat").model))
+    images, points = random_inputs(config, 2, seed=0)
+    variables = random_variables(model, images[:1], points[:1], seed=0)
+    plain = np.asarray(make_forward(model)(variables, images, points))
+    parallel = np.asarray(BranchParallelForward(model)(variables, images, points))
+    np.testing.assert_allclose(parallel, plain, rtol=1e-6, atol=1e-6)
+    with pytest.raises(ValueError, match="no extra inputs"):
+        BranchParallelForward(model)(variables, images, points, range_images=images)

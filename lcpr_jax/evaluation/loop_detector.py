@@ -71,7 +71,7 @@ class LoopDetector:
         translation_weight: float = verify.DEFAULT_TRANSLATION_WEIGHT,
         min_constraint: float | None = verify.DEFAULT_MIN_CONSTRAINT,
     ):
-        from lcpr_jax.embed import make_forward
+        from lcpr_jax.embed import BranchParallelForward, make_forward
 
         self.verify_top_k = int(verify_top_k)
         self.min_fitness = verify.DEFAULT_FITNESS if min_fitness is None else float(min_fitness)
@@ -93,7 +93,10 @@ class LoopDetector:
         self.threshold = None if threshold is None else float(threshold)
         self.min_gap = int(min_gap)
         self._variables = variables
-        self._forward = make_forward(model)
+        # LCPRNet with all three branches: its image and point parts at the same time (the
+        # same descriptors; a batch-1 frame uses the second core, embed.BranchParallelForward).
+        parallel = BranchParallelForward.applies_to(model) and self._range_params is None
+        self._forward = BranchParallelForward(model) if parallel else make_forward(model)
         self._db = np.zeros((0, 0), np.float32)
         self._sq_norms = np.zeros(0, np.float32)
         self._count = 0

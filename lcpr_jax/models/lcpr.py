@@ -155,27 +155,49 @@ class LCPRNet(nn.Module):
 
     def _raw_descriptors(self, images, points, train):
         out = {}
+        image_tokens = point_tokens = centres = None
         if hasattr(self, "image_embed"):
-            if self.image_standardise:
-                images = standardise_per_image(images)
-            image_tokens = self.image_encoder(self.image_embed(images, train), train)
-            if "image" in self.branches:
-                out["image"] = self.image_vlad(image_tokens, train)
+            image_tokens, raw = self.image_part(images, train)
+            out.update(raw)
         if hasattr(self, "point_embed"):
-            point_tokens, centres = self.point_embed(points, train)
-            point_tokens = self.point_encoder(point_tokens, train)
-            if "points" in self.branches:
-                out["points"] = self.point_vlad(point_tokens, train)
+            point_tokens, centres, raw = self.point_part(points, train)
+            out.update(raw)
         if "fusion" in self.branches:
-            # Azimuth order gives the fusion stage's depthwise conv spatial neighbours;
-            # every other block is permutation-equivariant, so sorting here is enough.
-            order = azimuth_order(centres)
-            point_seq = jnp.take_along_axis(point_tokens, order[..., None], axis=1)
-            image_seq = image_tokens
-            if self.interaction:
-                image_seq, point_seq = self.interaction_stage(image_seq, point_seq, train)
-            fused = jnp.concatenate([image_seq, point_seq], axis=1)  # [B, Ti + Tp, D]
-            if self.fusion_stage == "irffn":
-                fused = self.fusion(fused, train)
-            out["fusion"] = self.fusion_vlad(fused, train)
+            out["fusion"] = self.fusion_part(image_tokens, point_tokens, centres, train)
         return out
+
+    # The three parts of the forward: the image and point parts are independent of each other
+    # (embed.branch_parallel_forward runs them at the same time), the fusion part needs both.
+    def image_part(self, images, train: bool = False):
+        """images -> (image tokens `[B, Ti, D]`, {"image": raw descriptor} if that branch is on)."""
+        if self.image_standardise:
+            images = standardise_per_image(images)
+        image_tokens = self.image_encoder(self.image_embed(images, train), train)
+        raw = {"image": self.image_vlad(image_tokens, train)} if "image" in self.branches else {}
+        return image_tokens, raw
+
+    def point_part(self, points, train: bool = False):
+        """points -> (point tokens `[B, Tp, D]`, their centres `[B, Tp, 3]`, {"points": raw}
+        if that branch is on)."""
+        point_tokens, centres = self.point_embed(points, train)
+        point_tokens = self.point_encoder(point_tokens, train)
+        raw = {"points": self.point_vlad(point_tokens, train)} if "points" in self.branches else {}
+        return point_tokens, centres, raw
+
+    def fusion_part(self, image_tokens, point_tokens, centres, train: bool = False):
+        """The fusion branch's raw descriptor `[B, vlad_output_dim]` from both parts' tokens."""
+        # Azimuth order gives the fusion stage's depthwise conv spatial neighbours;
+        # every other block is permutation-equivariant, so sorting here is enough.
+        order = azimuth_order(centres)
+        point_seq = jnp.take_along_axis(point_tokens, order[..., None], axis=1)
+        image_seq = image_tokens
+        if self.interaction:
+            image_seq, point_seq = self.interaction_stage(image_seq, point_seq, train)
+        fused = jnp.concatenate([image_seq, point_seq], axis=1)  # [B, Ti + Tp, D]
+        if self.fusion_stage == "irffn":
+            fused = self.fusion(fused, train)
+        return self.fusion_vlad(fused, train)
+
+    def global_descriptor(self, raw: dict):
+        """The L2-normalised global descriptor from the branches' raw descriptors."""
+        return self._global(raw)
