@@ -1,6 +1,7 @@
 """Time per frame of the online loop detector: preprocess + embed + search a 10 000-frame database.
 
   python bench/bench_loop_detector.py [--variants default paper] [--db 10000] [--frames 10]
+      [--plain]
 
 The input is a KITTI-sized frame (1241 x 376 RGB image, 120 000-point scan). The network
 weights are random (timing does not depend on their values), drawn from the shapes of
@@ -12,6 +13,16 @@ Where a paper-size frame's time goes (issue 18): the forward (its batch-1 profil
 the preprocessing: the image resize ~1.3 ms and the scan's resampling, 0.45 ms for 120 000
 points since the finiteness check runs column by column (4 ms before), then the search,
 one matrix-vector product over the database (~3.5 ms idle for 10 000 x 768).
+
+Branch speed2 (issue 18): a trace of the batch-1 forward showed XLA's CPU runtime running its
+~380 thunks almost one after the other on its two threads (the image convolutions waited
+for the point part's FPS loop), so the detector now runs LCPRNet's image part on a worker
+thread beside the point part (`embed.BranchParallelForward`; the same descriptors); the
+row's `forward` names it. `--plain` also times the one-executable forward
+(`embed.make_forward`) after each frame: `embed_plain_ms` against `embed_ms`, side by side.
+On the shared machine (load 3) the two were within noise; the gain needs a free core.
+Run under `scripts/with_jemalloc.sh` (as `make bench` does) to spare the forward's ~500
+page faults a call; the row's `malloc` says which allocator ran.
 """
 
 from __future__ import annotations

@@ -57,6 +57,21 @@ kind of trace, machine shared at load 6-7, so durations are inflated and only sh
   runs the stage products 25 % faster but FPS 5x slower; INDIVIDUAL_DOT, a 512-bit vector
   width, the concurrency scheduler: within noise), NeXtVLAD's bn_logits folded with its
   softmax maximum by halves, a stage split in halves for the two cores.
+
+Why the JAX training step varied 3.7-8.5 s between idle runs (issue 18, branch speed2): XLA's
+CPU runtime allocates each step's temporary buffer anew, 3.2 GiB at paper size and batch 16
+(`compiled.memory_analysis().temp_size_in_bytes`). glibc's malloc serves a block that large
+with a fresh mmap and unmaps it on free, so every step faults its pages in again: ~850 000
+minor page faults and 1.2-1.8 s of system time a step (getrusage around one step, 7-9 s wall
+at load 3-5), more when the kernel has to reclaim or compact memory first (single steps
+with 27 s and 43 s of system time were seen with tcmalloc and with glibc's
+`glibc.malloc.hugetlb=1`, which asks for transparent huge pages). glibc's tunables cannot
+keep such a block (`mmap_max=0` + a huge `trim_threshold` still faulted 850 000 pages a
+step). jemalloc with decay off (`MALLOC_CONF=dirty_decay_ms:-1,muzzy_decay_ms:-1`) keeps the
+pages: after the first step 4 000-30 000 faults and 0.00-0.04 s of system time a step.
+`scripts/with_jemalloc.sh` runs a command so (`make bench` does); the JSON line's `malloc`
+says which allocator ran. At batch 1 the eval forward faults ~500 pages a call with glibc
+(1.9 ms of system time) and ~1 with jemalloc (1.0 ms).
 """
 
 import argparse
