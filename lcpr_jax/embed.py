@@ -36,43 +36,68 @@ def make_forward(apply_fn_or_model, method: str | None = None) -> Callable:
 
 
 class BranchParallelForward:
-    """`make_forward(model)`'s function, the image and point parts run at the same time.
+    """`make_forward(model)`'s function, with the forward's independent parts run at the same
+    time on two threads (JAX releases the GIL while a jitted call runs).
 
-    For a model with `image_part`, `point_part` and `fusion_part` (LCPRNet with all three
-    branches): XLA's CPU runtime ran one forward's ops almost one after the other, so at
-    batch 1 the second core idled through the point part's FPS and kNN loops; here the image
-    part is one jitted call on a worker thread (JAX releases the GIL while it runs) while
-    the calling thread runs the point part, then the fusion part and the global descriptor
-    run on the caller. Descriptors equal make_forward's (the same ops; 0.0 difference at
-    paper size). Eval mode only (the loop detector's case); no extra inputs.
+    For LCPRNet with all three branches: XLA's CPU runtime ran one forward's ops almost one
+    after the other, so at batch 1 the second core idled through the point part's FPS and
+    kNN loops. Here a worker thread runs the image part while the caller runs the point
+    part; then the worker runs the image-to-points interaction block and the point
+    NeXtVLAD while the caller runs the points-to-image block; the caller ends with IRFFN,
+    the fusion NeXtVLAD and the global descriptor. Descriptors equal make_forward's (the
+    same ops; 0.0 difference at paper size). Eval mode only (the loop detector's case).
     """
 
     def __init__(self, model):
         from concurrent.futures import ThreadPoolExecutor
 
-        def fuse(m, image_tokens, image_raw, point_tokens, centres, point_raw):
+        def jit_method(name, *static):
+            def run(m, *args):
+                return getattr(m, name)(*args, *static, False)
+
+            return jax.jit(lambda v, *args: model.apply(v, *args, method=run))
+
+        def tail(m, image_seq, point_seq, image_raw, point_raw):
             raw = {**image_raw, **point_raw}
-            raw["fusion"] = m.fusion_part(image_tokens, point_tokens, centres, False)
+            raw["fusion"] = m.fusion_tail_part(image_seq, point_seq, False)
             return m.global_descriptor(raw)
 
-        self._image = jax.jit(lambda v, x: model.apply(v, x, False, method="image_part"))
-        self._points = jax.jit(lambda v, x: model.apply(v, x, False, method="point_part"))
-        self._fuse = jax.jit(lambda v, *parts: model.apply(v, *parts, method=fuse))
-        self._pool = ThreadPoolExecutor(1, thread_name_prefix="image_part")
+        self._interaction = bool(model.interaction)
+        self._image = jit_method("image_part")
+        self._points = jit_method("point_sequence_part")
+        self._point_raw = jit_method("point_raw_part")
+        self._image_to_points = jit_method("interaction_part", "image_to_points")
+        self._points_to_image = jit_method("interaction_part", "points_to_image")
+        self._tail = jax.jit(lambda v, *parts: model.apply(v, *parts, method=tail))
+        self._pool = ThreadPoolExecutor(1, thread_name_prefix="branch_parallel")
 
     @staticmethod
     def applies_to(model) -> bool:
-        """Whether `model` has the three parts and all three branches."""
-        parts = all(hasattr(model, n) for n in ("image_part", "point_part", "fusion_part"))
+        """Whether `model` has these parts and all three branches."""
+        names = ("image_part", "point_sequence_part", "interaction_part", "fusion_tail_part")
+        parts = all(hasattr(model, n) for n in names) and hasattr(model, "interaction")
         return parts and set(getattr(model, "branches", ())) == {"image", "points", "fusion"}
 
     def __call__(self, variables, images, points, **extra):
         if extra:
             raise ValueError(f"BranchParallelForward: no extra inputs, got {sorted(extra)}")
-        image = self._pool.submit(lambda: jax.block_until_ready(self._image(variables, images)))
-        point_tokens, centres, point_raw = self._points(variables, points)
+        run = lambda fn, *args: self._pool.submit(lambda: jax.block_until_ready(fn(*args)))  # noqa: E731
+        image = run(self._image, variables, images)
+        point_tokens, point_seq = self._points(variables, points)
         image_tokens, image_raw = image.result()
-        return self._fuse(variables, image_tokens, image_raw, point_tokens, centres, point_raw)
+        if self._interaction:
+            side = run(
+                lambda: (
+                    self._image_to_points(variables, image_tokens, point_seq),
+                    self._point_raw(variables, point_tokens),
+                )
+            )
+            new_points = self._points_to_image(variables, point_seq, image_tokens)
+            new_image, point_raw = side.result()
+        else:
+            new_image, new_points = image_tokens, point_seq
+            point_raw = self._point_raw(variables, point_tokens)
+        return self._tail(variables, new_image, new_points, image_raw, point_raw)
 
 
 def _is_module(obj) -> bool:

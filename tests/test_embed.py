@@ -60,12 +60,13 @@ def test_embed_rejects_cache_of_other_size(cache):
         embed_sequence(lambda v, i, p: i.mean((1, 2)), {}, c, other, progress=False)
 
 
-def test_branch_parallel_forward_equals_the_plain_forward():
+@pytest.mark.parametrize("variant", ["tiny", "tiny+no_interaction"])
+def test_branch_parallel_forward_equals_the_plain_forward(variant):
     from lcpr_jax.embed import BranchParallelForward
     from lcpr_jax.models import build_model
     from tests.models.helpers import random_inputs, random_variables
 
-    config = get_config("tiny")
+    config = get_config(variant)
     model = build_model(config.model)
     assert BranchParallelForward.applies_to(model)
     assert not BranchParallelForward.applies_to(build_model(get_config("tiny+concat").model))

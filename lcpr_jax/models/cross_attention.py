@@ -67,23 +67,13 @@ class SequenceInteraction(nn.Module):
     dropout: float = 0.0
     init_scheme: str = "flax"  # lcpr_jax.models.init
 
-    @nn.compact
+    def setup(self):
+        args = (self.dim, self.num_heads, self.mlp_ratio, self.dropout, self.init_scheme)
+        self.image_to_points = InteractionBlock(*args)
+        self.points_to_image = InteractionBlock(*args)
+
     def __call__(self, image_tokens: jax.Array, point_tokens: jax.Array, train: bool = False):
         """`[B, Ti, D]`, `[B, Tp, D]` -> the same shapes, each informed by the other modality."""
-        new_image = InteractionBlock(
-            self.dim,
-            self.num_heads,
-            self.mlp_ratio,
-            self.dropout,
-            self.init_scheme,
-            name="image_to_points",
-        )(image_tokens, point_tokens, train)
-        new_points = InteractionBlock(
-            self.dim,
-            self.num_heads,
-            self.mlp_ratio,
-            self.dropout,
-            self.init_scheme,
-            name="points_to_image",
-        )(point_tokens, image_tokens, train)
+        new_image = self.image_to_points(image_tokens, point_tokens, train)
+        new_points = self.points_to_image(point_tokens, image_tokens, train)
         return new_image, new_points

@@ -155,19 +155,20 @@ class LCPRNet(nn.Module):
 
     def _raw_descriptors(self, images, points, train):
         out = {}
-        image_tokens = point_tokens = centres = None
+        image_tokens = point_seq = None
         if hasattr(self, "image_embed"):
             image_tokens, raw = self.image_part(images, train)
             out.update(raw)
         if hasattr(self, "point_embed"):
-            point_tokens, centres, raw = self.point_part(points, train)
-            out.update(raw)
+            point_tokens, point_seq = self.point_sequence_part(points, train)
+            out.update(self.point_raw_part(point_tokens, train))
         if "fusion" in self.branches:
-            out["fusion"] = self.fusion_part(image_tokens, point_tokens, centres, train)
+            out["fusion"] = self.fusion_part(image_tokens, point_seq, train)
         return out
 
-    # The three parts of the forward: the image and point parts are independent of each other
-    # (embed.branch_parallel_forward runs them at the same time), the fusion part needs both.
+    # The forward's parts, for embed.BranchParallelForward, which runs the independent ones
+    # at the same time: the image part beside the point part, then the two interaction
+    # blocks (and the point NeXtVLAD) beside each other, then the fusion tail.
     def image_part(self, images, train: bool = False):
         """images -> (image tokens `[B, Ti, D]`, {"image": raw descriptor} if that branch is on)."""
         if self.image_standardise:
@@ -176,27 +177,40 @@ class LCPRNet(nn.Module):
         raw = {"image": self.image_vlad(image_tokens, train)} if "image" in self.branches else {}
         return image_tokens, raw
 
-    def point_part(self, points, train: bool = False):
-        """points -> (point tokens `[B, Tp, D]`, their centres `[B, Tp, 3]`, {"points": raw}
-        if that branch is on)."""
+    def point_sequence_part(self, points, train: bool = False):
+        """points -> (point tokens `[B, Tp, D]` in FPS order, the same in azimuth order, or
+        None without the fusion branch)."""
         point_tokens, centres = self.point_embed(points, train)
         point_tokens = self.point_encoder(point_tokens, train)
-        raw = {"points": self.point_vlad(point_tokens, train)} if "points" in self.branches else {}
-        return point_tokens, centres, raw
-
-    def fusion_part(self, image_tokens, point_tokens, centres, train: bool = False):
-        """The fusion branch's raw descriptor `[B, vlad_output_dim]` from both parts' tokens."""
+        if "fusion" not in self.branches:
+            return point_tokens, None
         # Azimuth order gives the fusion stage's depthwise conv spatial neighbours;
         # every other block is permutation-equivariant, so sorting here is enough.
         order = azimuth_order(centres)
-        point_seq = jnp.take_along_axis(point_tokens, order[..., None], axis=1)
-        image_seq = image_tokens
-        if self.interaction:
-            image_seq, point_seq = self.interaction_stage(image_seq, point_seq, train)
+        return point_tokens, jnp.take_along_axis(point_tokens, order[..., None], axis=1)
+
+    def point_raw_part(self, point_tokens, train: bool = False) -> dict:
+        """{"points": raw descriptor} if that branch is on, else {}."""
+        return {"points": self.point_vlad(point_tokens, train)} if "points" in self.branches else {}
+
+    def interaction_part(self, tokens, other, direction: str, train: bool = False):
+        """One interaction block: "image_to_points" (image tokens attend to the point
+        sequence) or "points_to_image"."""
+        return getattr(self.interaction_stage, direction)(tokens, other, train)
+
+    def fusion_tail_part(self, image_seq, point_seq, train: bool = False):
+        """The fusion branch's raw descriptor from the (interacted) token sequences."""
         fused = jnp.concatenate([image_seq, point_seq], axis=1)  # [B, Ti + Tp, D]
         if self.fusion_stage == "irffn":
             fused = self.fusion(fused, train)
         return self.fusion_vlad(fused, train)
+
+    def fusion_part(self, image_tokens, point_seq, train: bool = False):
+        """The fusion branch's raw descriptor `[B, vlad_output_dim]` from both parts' tokens."""
+        image_seq = image_tokens
+        if self.interaction:
+            image_seq, point_seq = self.interaction_stage(image_seq, point_seq, train)
+        return self.fusion_tail_part(image_seq, point_seq, train)
 
     def global_descriptor(self, raw: dict):
         """The L2-normalised global descriptor from the branches' raw descriptors."""
