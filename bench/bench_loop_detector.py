@@ -16,11 +16,12 @@ one matrix-vector product over the database (~3.5 ms idle for 10 000 x 768).
 
 Branch speed2 (issue 18): a trace of the batch-1 forward showed XLA's CPU runtime running its
 ~380 thunks almost one after the other on its two threads (the image convolutions waited
-for the point part's FPS loop), so the detector now runs LCPRNet's image part on a worker
-thread beside the point part (`embed.BranchParallelForward`; the same descriptors); the
-row's `forward` names it. `--plain` also times the one-executable forward
-(`embed.make_forward`) after each frame: `embed_plain_ms` against `embed_ms`, side by side.
-On the shared machine (load 3) the two were within noise; the gain needs a free core.
+for the point part's FPS loop), so the detector now runs LCPRNet's independent parts on two
+threads (`embed.BranchParallelForward`: the image part beside the point part, then the two
+interaction blocks beside each other; the same descriptors); the row's `forward` names it.
+`--plain` also times the one-executable forward (`embed.make_forward`) after each frame:
+`embed_plain_ms` against `embed_ms`, side by side. Shared machine, jemalloc: at load 1.4
+embed 61.7 against 67.9 ms median (fastest 40.9 / 45.9); at load 3-3.6 within noise.
 Run under `scripts/with_jemalloc.sh` (as `make bench` does) to spare the forward's ~500
 page faults a call; the row's `malloc` says which allocator ran.
 """
