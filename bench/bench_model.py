@@ -69,7 +69,9 @@ with 27 s and 43 s of system time were seen with tcmalloc and with glibc's
 keep such a block (`mmap_max=0` + a huge `trim_threshold` still faulted 850 000 pages a
 step). jemalloc with decay off (`MALLOC_CONF=dirty_decay_ms:-1,muzzy_decay_ms:-1`) keeps the
 pages: after the first step 4 000-30 000 faults and 0.00-0.04 s of system time a step.
-`scripts/with_jemalloc.sh` runs a command so (`make bench` does); the JSON line's `malloc`
+At load ~2, four processes one after the other: system malloc 4.19-4.29 s and 3.17-3.25 s
+a step, jemalloc 3.01-3.15 s and 2.65-3.22 s. `scripts/with_jemalloc.sh` runs a command so
+(`make bench` does); the JSON line's `malloc`
 says which allocator ran. At batch 1 the eval forward faults ~500 pages a call with glibc
 (1.9 ms of system time) and ~1 with jemalloc (1.0 ms).
 """
