@@ -58,7 +58,7 @@ kind of trace, machine shared at load 6-7, so durations are inflated and only sh
   width, the concurrency scheduler: within noise), NeXtVLAD's bn_logits folded with its
   softmax maximum by halves, a stage split in halves for the two cores.
 
-Why the JAX training step varied 3.7-8.5 s between idle runs (issue 18, branch speed2): XLA's
+What makes the JAX training step vary (3.7-8.5 s between idle runs; issue 18, branch speed2): XLA's
 CPU runtime allocates each step's temporary buffer anew, 3.2 GiB at paper size and batch 16
 (`compiled.memory_analysis().temp_size_in_bytes`). glibc's malloc serves a block that large
 with a fresh mmap and unmaps it on free, so every step faults its pages in again: ~850 000
@@ -71,8 +71,10 @@ step). jemalloc with decay off (`MALLOC_CONF=dirty_decay_ms:-1,muzzy_decay_ms:-1
 pages: after the first step 4 000-30 000 faults and 0.00-0.04 s of system time a step.
 At load ~2, four processes one after the other: system malloc 4.19-4.29 s and 3.17-3.25 s
 a step, jemalloc 3.01-3.15 s and 2.65-3.22 s. `scripts/with_jemalloc.sh` runs a command so
-(`make bench` does); the JSON line's `malloc`
-says which allocator ran. At batch 1 the eval forward faults ~500 pages a call with glibc
+(`make bench` does). PyTorch's step gains as much from it (load ~1.8, one run each: JAX 3.54
+-> 2.62 s, PyTorch 3.42 -> 2.40 s), so the ratio stays (0.97x -> 0.92x). Whether the page
+faults explain all of the idle spread needs idle reruns. The JSON line's `malloc` says which
+allocator ran. At batch 1 the eval forward faults ~500 pages a call with glibc
 (1.9 ms of system time) and ~1 with jemalloc (1.0 ms).
 """
 
