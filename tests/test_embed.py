@@ -60,7 +60,10 @@ def test_embed_rejects_cache_of_other_size(cache):
         embed_sequence(lambda v, i, p: i.mean((1, 2)), {}, c, other, progress=False)
 
 
-@pytest.mark.parametrize("variant", ["tiny", "tiny+no_interaction"])
+# ~12 s a variant (six small compiles): the variant without interaction only with the slow tests.
+@pytest.mark.parametrize(
+    "variant", ["tiny", pytest.param("tiny+no_interaction", marks=pytest.mark.slow)]
+)
 def test_branch_parallel_forward_equals_the_plain_forward(variant):
     from lcpr_jax.embed import BranchParallelForward
     from lcpr_jax.models import build_model
