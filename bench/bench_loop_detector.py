@@ -1,6 +1,7 @@
 """Time per frame of the online loop detector: preprocess + embed + search a 10 000-frame database.
 
   python bench/bench_loop_detector.py [--variants default paper] [--db 10000] [--frames 10]
+      [--plain]
 
 The input is a KITTI-sized frame (1241 x 376 RGB image, 120 000-point scan). The network
 weights are random (timing does not depend on their values), drawn from the shapes of
@@ -12,6 +13,17 @@ Where a paper-size frame's time goes (issue 18): the forward (its batch-1 profil
 the preprocessing: the image resize ~1.3 ms and the scan's resampling, 0.45 ms for 120 000
 points since the finiteness check runs column by column (4 ms before), then the search,
 one matrix-vector product over the database (~3.5 ms idle for 10 000 x 768).
+
+Branch speed2 (issue 18): a trace of the batch-1 forward showed XLA's CPU runtime running its
+~380 thunks almost one after the other on its two threads (the image convolutions waited
+for the point part's FPS loop), so the detector now runs LCPRNet's independent parts on two
+threads (`embed.BranchParallelForward`: the image part beside the point part, then the two
+interaction blocks beside each other; the same descriptors); the row's `forward` names it.
+`--plain` also times the one-executable forward (`embed.make_forward`) after each frame:
+`embed_plain_ms` against `embed_ms`, side by side. Shared machine, jemalloc: at load 1.4
+embed 61.7 against 67.9 ms median (fastest 40.9 / 45.9); at load 3-3.6 within noise.
+Run under `scripts/with_jemalloc.sh` (as `make bench` does) to spare the forward's ~500
+page faults a call; the row's `malloc` says which allocator ran.
 """
 
 from __future__ import annotations
@@ -26,6 +38,15 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+
+def malloc_in_use() -> str:
+    """The malloc of this process: jemalloc (scripts/with_jemalloc.sh) or system."""
+    try:
+        maps = Path("/proc/self/maps").read_text()
+    except OSError:
+        return "unknown"
+    return "jemalloc" if "libjemalloc" in maps else "system"
 
 
 def _random_variables(model, data_config, seed=0):
@@ -51,8 +72,9 @@ def _random_variables(model, data_config, seed=0):
     )
 
 
-def bench(variant: str, db_size: int, frames: int, workdir: str | None) -> dict:
+def bench(variant: str, db_size: int, frames: int, workdir: str | None, plain: bool) -> dict:
     from configs.default import get_config
+    from lcpr_jax.embed import make_forward
     from lcpr_jax.evaluation.loop_detector import LoopDetector
     from lcpr_jax.models import build_model, descriptor_dim
 
@@ -78,10 +100,19 @@ def bench(variant: str, db_size: int, frames: int, workdir: str | None) -> dict:
     t0 = time.perf_counter()
     det.describe(image, scan)  # compiles the forward
     compile_s = time.perf_counter() - t0
-    pre, emb, search, total = [], [], [], []
-    cpu = []  # this process's CPU time a frame (all threads): steadier on a shared machine
     import jax
 
+    # --plain: the one-executable forward (embed.make_forward) timed after each frame's, to
+    # compare it with the detector's (embed.BranchParallelForward for LCPRNet) side by side.
+    plain_forward = make_forward(build_model(model_config)) if plain else None
+    plain_emb, plain_diff = [], None
+    if plain_forward is not None:
+        images, points = det.preprocess(image, scan)
+        a = np.asarray(plain_forward(det._variables, images, points))
+        b = np.asarray(det._forward(det._variables, images, points))
+        plain_diff = float(np.abs(a - b).max())
+    pre, emb, search, total = [], [], [], []
+    cpu = []  # this process's CPU time a frame (all threads): steadier on a shared machine
     for _ in range(frames):
         c0 = time.process_time()
         t0 = time.perf_counter()
@@ -96,12 +127,17 @@ def bench(variant: str, db_size: int, frames: int, workdir: str | None) -> dict:
         emb.append(t2 - t1)
         search.append(t3 - t2)
         total.append(t3 - t0)
+        if plain_forward is not None:
+            t0 = time.perf_counter()
+            jax.block_until_ready(plain_forward(det._variables, images, points))
+            plain_emb.append(time.perf_counter() - t0)
     ms = lambda xs: 1000 * float(np.median(xs))  # noqa: E731
-    return {
+    row = {
         "config": config_name,
         "descriptor_dim": dim,
         "database": db_size,
         "frames": frames,
+        "forward": type(det._forward).__name__,
         "compile_s": round(compile_s, 2),
         "preprocess_ms": round(ms(pre), 2),
         "embed_ms": round(ms(emb), 2),
@@ -110,8 +146,17 @@ def bench(variant: str, db_size: int, frames: int, workdir: str | None) -> dict:
         "total_min_ms": round(1000 * min(total), 2),
         "cpu_min_ms": round(1000 * min(cpu), 2),
         "load": round(os.getloadavg()[0], 1),
+        "malloc": malloc_in_use(),
         "target_ms": 50,  # issue 18: under 50 ms a frame at paper size on the idle CPU
     }
+    if plain_forward is not None:
+        row.update(
+            embed_plain_ms=round(ms(plain_emb), 2),
+            embed_min_ms=round(1000 * min(emb), 2),
+            embed_plain_min_ms=round(1000 * min(plain_emb), 2),
+            plain_max_difference=plain_diff,
+        )
+    return row
 
 
 def main():
@@ -120,10 +165,15 @@ def main():
     parser.add_argument("--db", type=int, default=10_000, help="database frames")
     parser.add_argument("--frames", type=int, default=10, help="timed frames per variant")
     parser.add_argument("--workdir", default=None, help="a trained run instead of random weights")
+    parser.add_argument(
+        "--plain",
+        action="store_true",
+        help="also time the one-executable forward after each frame (embed_plain_ms)",
+    )
     args = parser.parse_args()
     import jax
 
-    rows = [bench(v, args.db, args.frames, args.workdir) for v in args.variants]
+    rows = [bench(v, args.db, args.frames, args.workdir, args.plain) for v in args.variants]
     print(f"loop detector per frame, {jax.devices()[0].platform}, database {args.db} frames")
     print(
         "| config | D | preprocess ms | embed ms | search ms | total ms | min total ms "
@@ -136,6 +186,14 @@ def main():
             f"| {r['search_ms']} | {r['total_ms']} | {r['total_min_ms']} | {r['cpu_min_ms']} "
             f"| {r['load']} | {r['compile_s']} |"
         )
+    for r in rows:
+        if "embed_plain_ms" in r:
+            print(
+                f"{r['config']}: embed {r['embed_ms']} ms median ({r['forward']}), one-executable "
+                f"forward {r['embed_plain_ms']} ms, alternated frame by frame; fastest "
+                f"{r['embed_min_ms']} / {r['embed_plain_min_ms']} ms; descriptors differ by "
+                f"{r['plain_max_difference']:.1e}"
+            )
     print(json.dumps({"bench": "loop_detector", "device": jax.devices()[0].platform, "rows": rows}))
 
 

@@ -57,6 +57,25 @@ kind of trace, machine shared at load 6-7, so durations are inflated and only sh
   runs the stage products 25 % faster but FPS 5x slower; INDIVIDUAL_DOT, a 512-bit vector
   width, the concurrency scheduler: within noise), NeXtVLAD's bn_logits folded with its
   softmax maximum by halves, a stage split in halves for the two cores.
+
+What makes the JAX training step vary (3.7-8.5 s between idle runs; issue 18, branch speed2): XLA's
+CPU runtime allocates each step's temporary buffer anew, 3.2 GiB at paper size and batch 16
+(`compiled.memory_analysis().temp_size_in_bytes`). glibc's malloc serves a block that large
+with a fresh mmap and unmaps it on free, so every step faults its pages in again: ~850 000
+minor page faults and 1.2-1.8 s of system time a step (getrusage around one step, 7-9 s wall
+at load 3-5), more when the kernel has to reclaim or compact memory first (single steps
+with 27 s and 43 s of system time were seen with tcmalloc and with glibc's
+`glibc.malloc.hugetlb=1`, which asks for transparent huge pages). glibc's tunables cannot
+keep such a block (`mmap_max=0` + a huge `trim_threshold` still faulted 850 000 pages a
+step). jemalloc with decay off (`MALLOC_CONF=dirty_decay_ms:-1,muzzy_decay_ms:-1`) keeps the
+pages: after the first step 4 000-30 000 faults and 0.00-0.04 s of system time a step.
+At load ~2, four processes one after the other: system malloc 4.19-4.29 s and 3.17-3.25 s
+a step, jemalloc 3.01-3.15 s and 2.65-3.22 s. `scripts/with_jemalloc.sh` runs a command so
+(`make bench` does). PyTorch's step gains as much from it (load ~1.8, one run each: JAX 3.54
+-> 2.62 s, PyTorch 3.42 -> 2.40 s), so the ratio stays (0.97x -> 0.92x). Whether the page
+faults explain all of the idle spread needs idle reruns. The JSON line's `malloc` says which
+allocator ran. At batch 1 the eval forward faults ~500 pages a call with glibc
+(1.9 ms of system time) and ~1 with jemalloc (1.0 ms).
 """
 
 import argparse
@@ -166,6 +185,15 @@ class PeakRss:
         self._stop.set()
         self._thread.join()
         self.peak_mib = max(self.peak_mib, self.now_mib())
+
+
+def malloc_in_use() -> str:
+    """The malloc of this process: jemalloc (scripts/with_jemalloc.sh) or system."""
+    try:
+        maps = Path("/proc/self/maps").read_text()
+    except OSError:
+        return "unknown"
+    return "jemalloc" if "libjemalloc" in maps else "system"
 
 
 def matmul_peaks(reps: int = 3) -> dict:
@@ -375,13 +403,15 @@ def main():
     result = {
         "config": args.config,
         "threads_torch": torch.get_num_threads(),
+        "malloc": malloc_in_use(),
         "peak_gflops": {name: round(v, 1) for name, v in peak.items()},
         "peak_gflops_before_after": {
             name: [round(peaks_before[name], 1), round(peaks_after[name], 1)] for name in peak
         },
     }
     print(
-        f"\n{args.config}: {jax.devices()[0].device_kind}, torch threads {torch.get_num_threads()}"
+        f"\n{args.config}: {jax.devices()[0].device_kind}, "
+        f"torch threads {torch.get_num_threads()}, malloc {malloc_in_use()}"
     )
     print(
         f"fp32 4096x1024x1024 matmul peak in this run: JAX {peak['jax']:.1f}, "
