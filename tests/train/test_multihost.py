@@ -248,7 +248,11 @@ def test_killed_process_stops_the_other_with_a_clear_message(tmp_path, killed, s
     if stuck:  # only the missed heartbeats can tell
         assert "process(es) [1] silent for 2 s" in lines[0], lines
     if killed == 0:
-        assert "lost the coordinator" in lines[0], lines
+        # Which notices first is a race: the runtime's coordinator check, or (on a loaded
+        # machine, seen once in the full suite) the survivor's next gloo all-reduce, whose
+        # peer reset says the same thing (watchdog: "a collective failed ...").
+        said = ("lost the coordinator", "a collective failed because another process is gone")
+        assert any(s in lines[0] for s in said), lines
     # Neither a traceback nor the runtime's fatal report ("Terminating process because ...").
     for sign in ("Traceback", "Check failure", "Terminating process", "GRPC"):
         assert sign not in err, err[-2000:]
