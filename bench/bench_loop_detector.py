@@ -39,14 +39,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-
-def malloc_in_use() -> str:
-    """The malloc of this process: jemalloc (scripts/with_jemalloc.sh) or system."""
-    try:
-        maps = Path("/proc/self/maps").read_text()
-    except OSError:
-        return "unknown"
-    return "jemalloc" if "libjemalloc" in maps else "system"
+from bench.malloc_check import malloc_in_use  # noqa: E402
 
 
 def _random_variables(model, data_config, seed=0):

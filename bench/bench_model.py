@@ -95,6 +95,7 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from bench.malloc_check import malloc_in_use  # noqa: E402
 from lcpr_jax.config_file import load_config  # noqa: E402
 from lcpr_jax.models import build_model  # noqa: E402
 from lcpr_jax.models.summary import flops_of  # noqa: E402
@@ -185,15 +186,6 @@ class PeakRss:
         self._stop.set()
         self._thread.join()
         self.peak_mib = max(self.peak_mib, self.now_mib())
-
-
-def malloc_in_use() -> str:
-    """The malloc of this process: jemalloc (scripts/with_jemalloc.sh) or system."""
-    try:
-        maps = Path("/proc/self/maps").read_text()
-    except OSError:
-        return "unknown"
-    return "jemalloc" if "libjemalloc" in maps else "system"
 
 
 def matmul_peaks(reps: int = 3) -> dict:
