@@ -4,7 +4,7 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
-from lcpr_jax.models.batch_norm import bn_affine, fold_affine_before, fold_batch_norm
+from lcpr_jax.models.batch_norm import bn_affine, fold_affine_before
 from lcpr_jax.models.init import layer_init
 
 
@@ -76,6 +76,6 @@ class IRFFN(nn.Module):
             # Eval: bn2 and bn3 folded into fc2's kernel (models/batch_norm.py). (bn1 is not:
             # the depthwise conv's zero padding sits between it and any product.)
             w, offset = fold_affine_before(*bn_affine(bn2), fc2.variables["params"]["kernel"])
-            w, b3 = fold_batch_norm(w, bn3)
-            return x + (h @ w + (offset * bn_affine(bn3)[0] + b3))
+            a3, b3 = bn_affine(bn3)
+            return x + (h @ (w * a3) + (offset * a3 + b3))
         return x + bn3(fc2(bn2(h)))
