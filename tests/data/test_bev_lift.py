@@ -13,15 +13,15 @@ from lcpr_jax.data import bev_lift
 from lcpr_jax.data.bev_lift import CENTRE, GROUND, SIZE, bev_occupancy, lift, voxel_down_sample
 from lcpr_jax.data.generic import read_generic_sequence
 from lcpr_jax.data.readers import read_sequence
-from lcpr_jax.errors import DataError
+from lcpr_jax.errors import ConfigError, DataError
 from tests.data.fixtures import write_kitti_sequence
 
 SMALL = dict(azimuth_steps=256, image_size=(94, 310), progress=False)
 
 
-def _column(x: float, y: float, n: int, z0: float = -1.7) -> np.ndarray:
+def _column(x: float, y: float, n: int, z0: float = -1.2) -> np.ndarray:
     """n points above (x, y), 0.5 m apart: more than a voxel, so each is a voxel of its own
-    wherever the grid is anchored."""
+    wherever the grid is anchored (z0 = -1.2: above the "images" recipe's height cut)."""
     return np.array([[x, y, z0 + 0.5 * j] for j in range(n)], np.float32)
 
 
@@ -29,28 +29,35 @@ def _pixel(x: float, y: float) -> tuple[int, int]:
     return CENTRE - int(x / 0.4), CENTRE - int(y / 0.4)
 
 
-def test_occupancy_counts_caps_drops_crops_and_orients():
+@pytest.mark.parametrize("recipe", ["images", "code"])
+def test_occupancy_counts_caps_drops_crops_and_orients(recipe):
     ahead, left = (10.1, 0.1), (0.1, 10.1)
+    # A ground 1 m apart (a voxel and a pixel each) where no column stands.
+    xy = np.stack(np.meshgrid(np.arange(12.1, 20), np.arange(12.1, 20)), -1).reshape(-1, 2)
+    ground = np.c_[xy, np.full(len(xy), GROUND)].astype(np.float32)
     cloud = np.concatenate(
         [
+            ground,  # "code": single voxels, dropped; "images": under the cut
             _column(*ahead, 4),
             _column(*left, 3),
             _column(-6.3, -7.9, 14),  # 14 voxels: capped at 10
-            _column(3.3, -3.3, 1),  # one voxel (the ground): dropped
+            _column(8.1, -3.3, 1),  # one voxel: dropped by "code" only
             _column(24.9, -12.1, 2),  # just inside the 25 m crop
             _column(25.1, 2.1, 5),  # beyond it in x
             _column(2.1, -25.3, 5),  # beyond it in y
             _column(5.1, 5.1, 2, z0=24.6),  # z: 24.6 kept, 25.1 dropped -> one voxel
             # two points 1 cm apart: one voxel, counted once, beside a single voxel
-            np.array([[-8.1, 8.1, -1.7], [-8.1, 8.1, -1.69], [-8.1, 8.1, 0.3]], np.float32),
+            np.array([[-8.1, 8.1, -1.2], [-8.1, 8.1, -1.19], [-8.1, 8.1, 0.3]], np.float32),
         ]
     )
-    image = bev_occupancy(cloud)
+    image = bev_occupancy(cloud, recipe)
     assert image.shape == (SIZE, SIZE) and image.dtype == np.uint8
     expected = np.zeros((SIZE, SIZE), np.uint8)
     for (x, y), k in [(ahead, 4), (left, 3), ((-6.3, -7.9), 10), ((24.9, -12.1), 2)]:
         expected[_pixel(x, y)] = np.rint(k * 25.5)
     expected[_pixel(-8.1, 8.1)] = 51  # 2 voxels, not 3
+    if recipe == "images":  # single voxels stay
+        expected[_pixel(8.1, -3.3)] = expected[_pixel(5.1, 5.1)] = 26
     np.testing.assert_array_equal(image, expected)
     row, col = _pixel(*ahead)
     assert row < CENTRE and col == CENTRE  # ahead: an upper row
@@ -59,12 +66,27 @@ def test_occupancy_counts_caps_drops_crops_and_orients():
     assert _pixel(24.9, -12.1)[0] == 13  # the crop's edge row
 
 
+def test_images_recipe_counts_0_2_m_voxels_above_the_cut():
+    """Points 0.25 m apart: one 0.4 m voxel in two ("code"), a 0.2 m voxel each ("images");
+    points at or below z = -1.3 m do not count in "images"."""
+    column = np.array([[3.1, 3.1, -1.2 + 0.25 * j] for j in range(8)], np.float32)
+    low = np.array([[3.1, -3.1, z] for z in (-1.7, -1.5, -1.3, -1.1)], np.float32)
+    counts = bev_lift.bev_counts(np.concatenate([column, low]), "images")
+    assert counts[_pixel(3.1, 3.1)] == 8 and counts[_pixel(3.1, -3.1)] == 1
+    counts = bev_lift.bev_counts(np.concatenate([column, low]), "code")
+    assert counts[_pixel(3.1, 3.1)] in (5, 6) and counts[_pixel(3.1, -3.1)] in (2, 3)
+
+
 def test_occupancy_levels_are_relative_to_the_image_largest_column():
     """BEVPlace divides by the image's largest count: 5 voxels are white when no column has
-    10, and an empty image (nothing above one voxel) is all zero."""
-    image = bev_occupancy(np.concatenate([_column(4.1, 4.1, 5), _column(-4.1, 4.1, 2)]))
-    assert image[_pixel(4.1, 4.1)] == 255 and image[_pixel(-4.1, 4.1)] == 102
-    assert not bev_occupancy(_column(1.0, 1.0, 1)).any()
+    10, and an image with nothing left is all zero."""
+    for recipe in ("images", "code"):
+        image = bev_occupancy(np.concatenate([_column(4.1, 4.1, 5), _column(-4.1, 4.1, 2)]), recipe)
+        assert image[_pixel(4.1, 4.1)] == 255 and image[_pixel(-4.1, 4.1)] == 102
+    assert not bev_occupancy(_column(1.0, 1.0, 1), "code").any()
+    assert not bev_occupancy(_column(1.0, 1.0, 2, z0=-1.9), "images").any()  # z <= -1.3
+    with pytest.raises(ConfigError, match="recipe 'paper': unknown"):
+        bev_occupancy(_column(1.0, 1.0, 3), "paper")
 
 
 def test_voxel_down_sample_is_open3d_s():
@@ -114,7 +136,7 @@ def test_occupancy_is_bevplace_get_bev_on_a_street():
     walls[:, 2] = rng.uniform(-1.73, 3.0, 5000)
     trees = rng.normal([5.0, -3.0, 1.0], [1.0, 1.0, 1.0], (800, 3))
     points = np.concatenate([ground, walls, trees]).astype(np.float32)
-    image = bev_occupancy(points)
+    image = bev_occupancy(points, "code")
     np.testing.assert_array_equal(image, _bevplace_get_bev(points))
     assert (image == 255).sum() > 10 and (image == 51).sum() > 10
 
@@ -208,7 +230,7 @@ def test_bad_scan_names_the_file_and_keeps_what_was_written(tiny_town, tmp_path,
 
 
 def test_scan_with_an_empty_image_is_refused(tmp_path):
-    """Scattered points (no two voxels above each other) make an empty kitti-bev image."""
+    """Scattered points (no two voxels above each other) make an empty "code" image."""
     write_kitti_sequence(tmp_path, "00", num_frames=3, num_points=50)
-    with pytest.raises(DataError, match=r"scan .*000000\.bin: no 0\.4 m column .* empty"):
-        bev_lift.convert_sequence(tmp_path, "00", tmp_path / "out", progress=False)
+    with pytest.raises(DataError, match=r"scan .*000000\.bin: its kitti-bev image .* empty"):
+        bev_lift.convert_sequence(tmp_path, "00", tmp_path / "out", progress=False, recipe="code")
