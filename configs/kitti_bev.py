@@ -27,6 +27,17 @@ configs/kitti_bev.py`.
 The demo size (configs/default.py's "") by default; `:paper+lidar_only` for paper sizes,
 `:tiny+lidar_only` for a smoke run.
 
+`+synthetic` trains on 05-train and the synthetic world's training towns 00-06 put through
+the same representation (lcpr_jax/data/bev_lift.py: BEV occupancy as kitti-bev's, lifted as
+to_generic.py lifts it; `+synthetic_all` adds the evaluation towns 20-37 to them). Convert
+them, and link them beside 05-train (data.root must hold every training sequence):
+  python -m lcpr_jax.data.bev_lift --root data/cross_scene --sequences 00 01 02 03 04 05 06 \
+      --out data/synthetic-bev --prefix syn-
+  for s in data/synthetic-bev/syn-*; do ln -sfn ../synthetic-bev/${s##*/} data/kitti-bev/; done
+  python train.py --config configs/kitti_bev.py:lidar_only+synthetic --workdir runs/kb_syn
+(about 30 s a town of 300 frames on 2 busy cores). Each town is mined for tuples on its own
+(data.shared_world_frame is off), so no town's places pair with 05's.
+
 Target run (issue 17): about 60 CPU-minutes of training, e.g. on this 2-core machine
   python train.py --config configs/kitti_bev.py:lidar_only --workdir runs/kitti_bev \
       --config.train.max_steps=3000
@@ -41,11 +52,18 @@ from configs import default
 #   python -m lcpr_jax.data.split_generic --root data/kitti-bev --sequence 05 --at 0.8 \
 #       --exclude-within 25 --train-name 05-train-x25
 UNSEEN_VAL = "unseen_val"
+# `+synthetic`: the synthetic world's training towns (data/cross_scene 00-06) in the kitti-bev
+# representation, beside 05-train; `+synthetic_all` adds its evaluation towns 20-37.
+SYNTHETIC = "synthetic"
+SYNTHETIC_ALL = "synthetic_all"
+SYNTHETIC_TOWNS = tuple(f"syn-{i:02d}" for i in range(7))
+SYNTHETIC_MORE_TOWNS = tuple(f"syn-{i}" for i in range(20, 38))
+OWN_PARTS = (UNSEEN_VAL, SYNTHETIC, SYNTHETIC_ALL)
 
 
 def get_config(variant: str = ""):
     parts = [p for p in (variant or "").split("+") if p]
-    config = default.get_config("+".join(p for p in parts if p != UNSEEN_VAL))
+    config = default.get_config("+".join(p for p in parts if p not in OWN_PARTS))
     config.variant = variant or "default"
     d = config.data
     d.format = "generic"
@@ -57,6 +75,10 @@ def get_config(variant: str = ""):
     if UNSEEN_VAL in parts:
         d.train_sequences = ("05-train-x25",)
         d.allow_time_gaps = True  # the dropped frames leave gaps in time
+    if SYNTHETIC in parts or SYNTHETIC_ALL in parts:
+        d.train_sequences = (*d.train_sequences, *SYNTHETIC_TOWNS)
+    if SYNTHETIC_ALL in parts:
+        d.train_sequences = (*d.train_sequences, *SYNTHETIC_MORE_TOWNS)
     # About 4-6 thousand lifted points a frame, +-25 m: 4096 keeps most of them.
     d.num_points = 4096 if "tiny" not in parts else 1024
     d.point_scale = 25.0  # the clouds end at 25 m

@@ -234,3 +234,39 @@ def test_scan_with_an_empty_image_is_refused(tmp_path):
     write_kitti_sequence(tmp_path, "00", num_frames=3, num_points=50)
     with pytest.raises(DataError, match=r"scan .*000000\.bin: its kitti-bev image .* empty"):
         bev_lift.convert_sequence(tmp_path, "00", tmp_path / "out", progress=False, recipe="code")
+
+
+def test_kitti_bev_synthetic_variants_add_the_towns_and_nothing_else():
+    from configs import kitti_bev
+
+    base = kitti_bev.get_config("lidar_only")
+    config = kitti_bev.get_config("lidar_only+synthetic")
+    towns = tuple(f"syn-{i:02d}" for i in range(7))
+    assert base.data.train_sequences == ("05-train",)
+    assert config.data.train_sequences == ("05-train", *towns)
+    differ = {k for k, v in config.data.to_dict().items() if base.data.to_dict().get(k) != v}
+    assert differ == {"train_sequences"}
+    assert config.model.to_dict() == base.model.to_dict()
+    everything = kitti_bev.get_config("tiny+lidar_only+synthetic_all").data.train_sequences
+    assert everything[:8] == ("05-train", *towns) and everything[-1] == "syn-37"
+    assert len(everything) == 1 + 7 + 18
+    unseen = kitti_bev.get_config("lidar_only+unseen_val+synthetic").data.train_sequences
+    assert unseen == ("05-train-x25", *towns)
+
+
+def test_a_linked_town_reads_beside_05_train(tiny_town, tmp_path):
+    """configs/kitti_bev.py's data.root holds 05-train; a converted town linked there reads
+    through the recipe's settings, LiDAR-only."""
+    from configs import kitti_bev
+    from lcpr_jax.data.readers import read_configured_sequence
+
+    out = tmp_path / "synthetic-bev"
+    bev_lift.convert_sequence(tiny_town, "00", out, name="syn-00", progress=False)
+    root = tmp_path / "kitti-bev"
+    root.mkdir()
+    (root / "syn-00").symlink_to("../synthetic-bev/syn-00")
+    config = kitti_bev.get_config("tiny+lidar_only+synthetic")
+    config.data.root = str(root)
+    seq = read_configured_sequence(config.data, "syn-00")
+    assert len(seq) == 3 and not seq.has_images
+    assert seq.read_scan(seq.frames[0].scan_path).shape[1] == 3
