@@ -35,7 +35,7 @@ them, and link them beside 05-train (data.root must hold every training sequence
       --out data/synthetic-bev --prefix syn-
   for s in data/synthetic-bev/syn-*; do ln -sfn ../synthetic-bev/${s##*/} data/kitti-bev/; done
   python train.py --config configs/kitti_bev.py:lidar_only+synthetic --workdir runs/kb_syn
-(about 30 s a town of 300 frames on 2 busy cores). Each town is mined for tuples on its own
+(about 10 s a town of 300 frames on 2 busy cores). Each town is mined for tuples on its own
 (data.shared_world_frame is off), so no town's places pair with 05's.
 
 Target run (issue 17): about 60 CPU-minutes of training, e.g. on this 2-core machine
