@@ -75,6 +75,9 @@ def mine_hard(
     q_total = len(index.queries)
     negatives = np.full((q_total, pool_size), -1, np.int64)
     d2_neg = index.d_neg * index.d_neg
+    # Squared distances as |a|^2 + |b|^2 - 2 a.b: one matrix product, where the difference
+    # of every pair (`[chunk, group, D]` float64, gigabytes at D = 256) took minutes a refresh.
+    squared_norms = np.einsum("ij,ij->i", desc, desc)
     for lo in range(0, q_total, chunk):
         rows = np.arange(lo, min(lo + chunk, q_total))
         # Queries of a chunk may span groups: handle each group's queries together.
@@ -84,7 +87,11 @@ def mine_hard(
             q = index.queries[sub]
             cand = np.arange(start, stop)
             geo = np.sum(np.square(index.positions[q][:, None] - index.positions[cand][None]), -1)
-            dist = np.sum(np.square(desc[q][:, None] - desc[cand][None]), -1)
+            dist = (
+                squared_norms[q][:, None]
+                + squared_norms[cand][None]
+                - 2.0 * (desc[q] @ desc[cand].T)
+            )
             dist = np.where(geo > d2_neg, dist, np.inf)
             # Stable sort by distance: equal distances keep frame order.
             order = np.argsort(dist, axis=1, kind="stable")[:, :pool_size]
