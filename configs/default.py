@@ -376,6 +376,9 @@ def _train_config(size: str) -> ml_collections.ConfigDict:
     # over the whole batch), which did best in 50- and 200-step CPU runs (README, Train).
     t.loss = {"paper": "triplet", "": "batch_hard"}.get(size, "lazy_triplet")
     t.margin = 0.5
+    # batch_hard only: > 0 adds the quadruplet-style term of losses.batch_hard_loss (each
+    # anchor's positives closer than the batch's closest pair of other places by this much).
+    t.global_margin = 0.0
     # Weight of one extra loss per branch descriptor (models with `descriptor_and_branches`,
     # lcpr and late_fusion); 0 trains on the global descriptor alone.
     t.branch_loss_weight = 0.0

@@ -114,9 +114,17 @@ def batch_hard_loss(
     groups: jnp.ndarray | None = None,
     d_pos: float = 0.0,
     d_neg: float = 0.0,
+    global_margin: float = 0.0,
 ):
     """Batch-hard triplet: for each anchor (query or positive of a tuple),
     `[m + max over its positives d(anchor, p) - min over its negatives d(anchor, n)]+`.
+
+    With `global_margin` g > 0 each anchor also adds `[g + max over its positives d(anchor,
+    p) - min over every anchor's negatives d(a, n)]+` (the second term of a quadruplet
+    loss, batch-hard): its positives must be closer than the closest pair of different
+    places anywhere in the batch, so that one distance threshold separates revisits from
+    other places for every query, which is what max F1 and recall at 100 % precision
+    measure. The triplet term alone only orders each anchor's own distances.
 
     Without `positions` the only positive of a query is its tuple's positive and vice versa,
     and the negatives are `batch_hard_mask`'s. With `positions` (float `[B, T, 3]` metres)
@@ -144,7 +152,11 @@ def batch_hard_loss(
     d_neg_term = jnp.min(jnp.where(neg_mask, d_all, jnp.inf), axis=1)
     # An anchor whose batch holds no negative (impossible for mined tuples) adds nothing.
     hinge = jnp.maximum(margin + d_pos_term - d_neg_term, 0.0)
-    return jnp.mean(hinge), jnp.mean((hinge > 0).astype(jnp.float32))
+    loss = jnp.mean(hinge)
+    if global_margin > 0:
+        closest_other_place = jnp.min(d_neg_term)
+        loss = loss + jnp.mean(jnp.maximum(global_margin + d_pos_term - closest_other_place, 0.0))
+    return loss, jnp.mean((hinge > 0).astype(jnp.float32))
 
 
 def tuple_distances(desc: jnp.ndarray) -> dict:

@@ -156,3 +156,34 @@ def test_tuple_distances():
     np.testing.assert_allclose(out["pos_dist"], _np_dist(x[:, 0], x[:, 1]).mean(), rtol=1e-5)
     want = _np_dist(x[:, :1], x[:, 2:]).min(1).mean()
     np.testing.assert_allclose(out["neg_dist"], want, rtol=1e-5)
+
+
+def np_batch_hard_global(x, m, g):
+    """np_batch_hard plus each anchor's positive against the batch's closest negative pair."""
+    b, t, _ = x.shape
+    triplet, pairs = [], []
+    for i in range(b):
+        for a, partner in ((0, 1), (1, 0)):
+            anchor = x[i, a]
+            negs = [x[i, k] for k in range(2, t)]
+            negs += [x[j, k] for j in range(b) if j != i for k in range(t)]
+            d_neg = min(_np_dist(anchor, n) for n in negs)
+            d_pos = _np_dist(anchor, x[i, partner])
+            triplet.append(max(m + d_pos - d_neg, 0.0))
+            pairs.append((d_pos, d_neg))
+    closest = min(d for _, d in pairs)
+    return np.mean(triplet) + np.mean([max(g + d - closest, 0.0) for d, _ in pairs])
+
+
+def test_batch_hard_global_margin_adds_the_batch_wide_term():
+    x = _desc(4, 4, 16, seed=2)
+    plain, active = losses.batch_hard_loss(jnp.asarray(x), 0.1)
+    both, active_both = losses.batch_hard_loss(jnp.asarray(x), 0.1, global_margin=0.3)
+    np.testing.assert_allclose(both, np_batch_hard_global(x, 0.1, 0.3), rtol=1e-5)
+    assert float(both) > float(plain)  # the batch-wide term is active on random descriptors
+    assert float(active_both) == float(active)  # "active" stays the triplet term's fraction
+    # Positives far inside every other-place distance: the extra term vanishes.
+    tight = x.copy()
+    tight[:, 1] = tight[:, 0]
+    no_extra, _ = losses.batch_hard_loss(jnp.asarray(tight), 0.0, global_margin=1e-3)
+    np.testing.assert_allclose(no_extra, 0.0, atol=1e-6)

@@ -55,6 +55,12 @@ def make_train_step(config, schedule: optax.Schedule):
     # batch_hard mines negatives among all tuples of the batch: over devices, the global one.
     batch_wide = config.train.loss == "batch_hard"
     margin = float(config.train.margin)
+    global_margin = float(config.train.get("global_margin", 0.0))
+    if global_margin < 0 or (global_margin and not batch_wide):
+        raise ConfigError(
+            f"train.global_margin={global_margin}: expected 0 (off) or, with "
+            "train.loss='batch_hard', a positive margin"
+        )
     d_pos, d_neg = float(config.data.d_pos), float(config.data.d_neg)
     model_config = config.model
     plain_model = build_model(model_config)  # for the checks; the step builds its own
@@ -87,9 +93,9 @@ def make_train_step(config, schedule: optax.Schedule):
         def tuples(desc):
             return gathered(desc.reshape(b, t, -1))
 
-        geometry = {}
+        geometry = {"global_margin": global_margin} if global_margin else {}
         if batch_wide and "positions" in batch:
-            geometry = dict(
+            geometry |= dict(
                 positions=gathered(batch["positions"]),
                 groups=gathered(batch["groups"]),
                 d_pos=d_pos,
