@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from lcpr_jax.data.cache import SequenceCache
@@ -78,12 +79,21 @@ class BranchParallelForward:
         parts = all(hasattr(model, n) for n in names) and hasattr(model, "interaction")
         return parts and set(getattr(model, "branches", ())) == {"image", "points", "fusion"}
 
+    def _run(self, fn, *args):
+        """`fn(*args)` on the worker thread, waited for there: a future of its result."""
+        return self._pool.submit(lambda: jax.block_until_ready(fn(*args)))
+
     def __call__(self, variables, images, points, **extra):
         if extra:
-            raise ValueError(f"BranchParallelForward: no extra inputs, got {sorted(extra)}")
-        run = lambda fn, *args: self._pool.submit(lambda: jax.block_until_ready(fn(*args)))  # noqa: E731
-        image = run(self._image, variables, images)
+            raise ValueError(f"{type(self).__name__}: no extra inputs, got {sorted(extra)}")
+        image = self._run(self._image, variables, images)
         point_tokens, point_seq = self._points(variables, points)
+        return self._finish(variables, image, point_tokens, point_seq)
+
+    def _finish(self, variables, image, point_tokens, point_seq):
+        """The interaction blocks and the fusion tail, once the point part is dispatched and
+        the image part is running (`image`: its future)."""
+        run = self._run
         image_tokens, image_raw = image.result()
         if self._interaction:
             side = run(
@@ -98,6 +108,119 @@ class BranchParallelForward:
             new_image, new_points = image_tokens, point_seq
             point_raw = self._point_raw(variables, point_tokens)
         return self._tail(variables, new_image, new_points, image_raw, point_raw)
+
+
+class SplitPointForward(BranchParallelForward):
+    """BranchParallelForward whose point part also runs on both threads.
+
+    At paper size, batch 1, the point part (FPS + kNN, the two grouping stages, the point
+    encoder) was ~32 ms of a ~62 ms one-core forward and the image part beside it ~9, so
+    one thread worked alone for most of the frame. Here the caller starts with FPS + kNN of
+    both stages, the per-point MLPs and stage 0's first product while the worker runs the
+    image part; then each grouping stage's centres, and each point-encoder layer's tokens,
+    are split between the two threads (rows are independent given the stage's projected
+    points, or the layer's keys and values, which both threads compute). The same
+    functions as the module's eval mode (`point_embed.stage_rows`,
+    `transformer.encoder_layer_rows`): descriptors equal `make_forward`'s up to rounding.
+
+    share: the caller's fraction of the first stage's centres (it reaches that stage before
+    the worker finishes the image part); later splits are halves. The folded point weights
+    are computed once per `variables` object (the loop detector passes the same one).
+    """
+
+    def __init__(self, model, share: float = 0.75):
+        from lcpr_jax.models import point_embed as pe
+        from lcpr_jax.models import transformer
+
+        super().__init__(model)
+        self._share = float(share)
+        stages = list(zip(model.num_centres, strict=True))
+        k, start = model.num_neighbours, model.fps_start_index
+        heads, ratio, depth = model.num_heads, model.mlp_ratio, model.depth
+        self._num_centres = tuple(model.num_centres)
+        self._depth = depth
+
+        def geometry(points):
+            out, xyz = [], points
+            for (num,) in stages:
+                cidx, centres, nbr = pe.stage_geometry(xyz, num, k, start)
+                out.append((cidx, centres, nbr))
+                xyz = centres
+            return out
+
+        def project(folded_stage, xyz, parts, mlp):
+            f = pe.point_features(xyz, mlp) if mlp is not None else jnp.concatenate(parts, 1)
+            return pe.stage_projection(xyz, f, folded_stage)
+
+        def rows(projected, nbr, cidx, folded_stage, lo, hi, centres=None, pos=None):
+            f = pe.stage_rows(projected, nbr[:, lo:hi], cidx[:, lo:hi], folded_stage)
+            return f if pos is None else pe.add_position(f, centres[:, lo:hi], pos)
+
+        def layer(params, parts, lo, hi, last):
+            x = jnp.concatenate(parts, axis=1)
+            out = transformer.encoder_layer_rows(params[f"layer{last[0]}"], x, lo, hi, heads, ratio)
+            return transformer.final_norm(params, out) if last[1] else out
+
+        def sequence(parts, centres):
+            tokens = jnp.concatenate(parts, axis=1)
+            order = pe.azimuth_order(centres)
+            return tokens, jnp.take_along_axis(tokens, order[..., None], axis=1)
+
+        self._fold = jax.jit(pe.folded_point_embed)
+        self._geometry = jax.jit(geometry)
+        self._project = jax.jit(project)
+        self._rows = jax.jit(rows, static_argnames=("lo", "hi"))
+        self._layer = jax.jit(layer, static_argnames=("lo", "hi", "last"))
+        self._sequence = jax.jit(sequence)
+        self._folded = None  # (variables, folded point weights)
+
+    @staticmethod
+    def applies_to(model) -> bool:
+        """BranchParallelForward's models whose point part is LCPRNet's PointEmbed and
+        TransformerEncoder."""
+        fields = ("num_centres", "num_neighbours", "fps_start_index", "depth", "num_heads")
+        return BranchParallelForward.applies_to(model) and all(hasattr(model, f) for f in fields)
+
+    def _point_weights(self, variables):
+        if self._folded is None or self._folded[0] is not variables:
+            pe_params = variables["params"]["point_embed"]
+            pe_stats = variables["batch_stats"]["point_embed"]
+            self._folded = (variables, self._fold(pe_params, pe_stats))
+        return self._folded[1]
+
+    def __call__(self, variables, images, points, **extra):
+        if extra:
+            raise ValueError(f"{type(self).__name__}: no extra inputs, got {sorted(extra)}")
+        folded = self._point_weights(variables)
+        encoder = variables["params"]["point_encoder"]
+        image = self._run(self._image, variables, images)
+        geometry = self._geometry(points)
+        xyz, parts, mlp = points, None, folded["mlp"]
+        for s, (cidx, centres, nbr) in enumerate(geometry):
+            stage = folded["stages"][s]
+            projected = self._project(stage, xyz, parts, mlp)
+            num = self._num_centres[s]
+            cut = max(1, min(num - 1, round(num * (self._share if s == 0 else 0.5))))
+            last = s == len(geometry) - 1
+            pos = (centres, folded["pos"]) if last else (None, None)
+            other = self._run(
+                lambda p=projected, n=nbr, c=cidx, st=stage, lo=cut, hi=num, q=pos: self._rows(
+                    p, n, c, st, lo=lo, hi=hi, centres=q[0], pos=q[1]
+                )
+            )
+            mine = self._rows(projected, nbr, cidx, stage, lo=0, hi=cut, centres=pos[0], pos=pos[1])
+            parts, xyz, mlp = (jax.block_until_ready(mine), other.result()), centres, None
+        tokens = parts[0].shape[1] + parts[1].shape[1]
+        cut = tokens // 2
+        for i in range(self._depth):
+            last = (i, i == self._depth - 1)
+            other = self._run(
+                lambda x=parts, last=last: self._layer(encoder, x, lo=cut, hi=tokens, last=last)
+            )
+            mine = self._layer(encoder, parts, lo=0, hi=cut, last=last)
+            parts = (jax.block_until_ready(mine), other.result())
+        point_tokens, point_seq = self._sequence(parts, xyz)
+        return self._finish(variables, image, point_tokens, point_seq)
 
 
 def _is_module(obj) -> bool:

@@ -7,7 +7,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from lcpr_jax.models.batch_norm import fold_batch_norm, small_matmul
+from lcpr_jax.models.batch_norm import affine_of, fold_batch_norm, small_matmul
 from lcpr_jax.models.init import layer_init
 from lcpr_jax.ops import farthest_point_sample, gather_points, knn_indices
 from lcpr_jax.ops.matmul import dense_dot_general, rows_matmul
@@ -84,12 +84,22 @@ def _folded_eval(inputs, nbr_idx, centre_idx, denses, bns):
         fold_batch_norm(d.variables["params"]["kernel"], bn)
         for d, bn in zip(denses, bns, strict=True)
     ]
-    kernels, offsets = [k for k, _ in folded], [b for _, b in folded]
-    projected = rows_matmul(inputs, kernels[0])  # [B, N, dims[0]]
+    return stage_rows(rows_matmul(inputs, folded[0][0]), nbr_idx, centre_idx, folded)
+
+
+def stage_rows(projected, nbr_idx, centre_idx, folded):
+    """A stage's eval-mode output for the centres of `centre_idx` `[B, S']` (any subset of
+    the stage's centres, with their neighbours `nbr_idx` `[B, S', k]`): `[B, S', C]`.
+
+    projected: the stage input times the first folded kernel, `[B, N, dims[0]]`; folded:
+    the (kernel, offset) pairs of the stage's BatchNorm-folded Dense layers. Each centre's
+    row depends only on its own neighbourhood, so rows may be computed apart
+    (`embed.SplitPointForward` runs halves on two threads).
+    """
     h = gather_points(projected, nbr_idx) - gather_points(projected, centre_idx)[:, :, None, :]
-    for i in range(1, len(kernels)):
-        h = rows_matmul(nn.relu(h + offsets[i - 1]), kernels[i])
-    return nn.relu(max_by_halves(h, axis=2) + offsets[-1])
+    for i in range(1, len(folded)):
+        h = rows_matmul(nn.relu(h + folded[i - 1][1]), folded[i][0])
+    return nn.relu(max_by_halves(h, axis=2) + folded[-1][1])
 
 
 def max_by_halves(x: jax.Array, axis: int) -> jax.Array:
@@ -169,9 +179,7 @@ class PointEmbed(nn.Module):
                 name=f"bn{i}",
             )
             if fold:  # eval: BatchNorm folded into the kernel (models/batch_norm.py)
-                kernel, offset = fold_batch_norm(dense.variables["params"]["kernel"], bn)
-                f = small_matmul(f, kernel) if f.shape[-1] <= 4 else rows_matmul(f, kernel)
-                f = nn.relu(f + offset)
+                f = point_features(f, [fold_batch_norm(dense.variables["params"]["kernel"], bn)])
             else:
                 f = nn.relu(bn(dense(f)))
         xyz = points
@@ -189,7 +197,7 @@ class PointEmbed(nn.Module):
         pos = nn.Dense(self.token_dim, name="pos", **layer_init(self.init_scheme, 3))
         if fold:  # the same Dense 3 -> D as multiply-adds (models/batch_norm.small_matmul)
             v = pos.variables["params"]
-            return f + (small_matmul(xyz, v["kernel"]) + v["bias"]), xyz
+            return add_position(f, xyz, (v["kernel"], v["bias"])), xyz
         tokens = f + pos(xyz)
         return tokens, xyz
 
@@ -198,3 +206,60 @@ def azimuth_order(centres: jax.Array) -> jax.Array:
     """int32 `[B, S]` permutation sorting `[B, S, 3]` centres by atan2(y, x) (stable)."""
     angle = jnp.arctan2(centres[..., 1], centres[..., 0])
     return jnp.argsort(angle, axis=1, stable=True).astype(jnp.int32)
+
+
+# PointEmbed's eval-mode pieces as functions of its variables, for embed.SplitPointForward,
+# which runs the row-independent ones on two threads. They run the same operations as
+# PointEmbed's eval-mode __call__ (same folding, same products), so the results agree.
+def folded_point_embed(params, stats, epsilon: float = 1e-5) -> dict:
+    """PointEmbed's eval-mode weights from its variables (`params` and `stats`: the
+    "point_embed" entries of a model's params and batch_stats): "mlp", the per-point
+    layers' (kernel, offset) pairs with each BatchNorm folded in; "stages", the same per
+    SampleAndGroup stage; "pos", the position Dense's (kernel, bias)."""
+
+    def fold(p, s, dense: str, bn: str):
+        a, b = affine_of(p[bn], s[bn], epsilon)
+        return p[dense]["kernel"] * a, b
+
+    def count(p, prefix):
+        n = 0
+        while f"{prefix}{n}" in p:
+            n += 1
+        return n
+
+    mlp = [fold(params, stats, f"mlp{i}", f"bn{i}") for i in range(count(params, "mlp"))]
+    stages = [
+        [
+            fold(params[f"stage{s}"], stats[f"stage{s}"], f"fc{i}", f"bn{i}")
+            for i in range(count(params[f"stage{s}"], "fc"))
+        ]
+        for s in range(count(params, "stage"))
+    ]
+    return {"mlp": mlp, "stages": stages, "pos": (params["pos"]["kernel"], params["pos"]["bias"])}
+
+
+def point_features(points, mlp):
+    """The per-point MLPs (eval, folded `mlp` pairs): `[B, N, 3]` -> `[B, N, mlp_dims[-1]]`."""
+    f = points
+    for kernel, offset in mlp:
+        f = small_matmul(f, kernel) if f.shape[-1] <= 4 else rows_matmul(f, kernel)
+        f = nn.relu(f + offset)
+    return f
+
+
+def stage_geometry(xyz, num_centres: int, num_neighbours: int, start_index: int = 0):
+    """One stage's (centre indices `[B, S]`, centres `[B, S, 3]`, neighbours `[B, S, k]`)."""
+    centre_idx = farthest_point_sample(xyz, num_centres, start_index)
+    centres = gather_points(xyz, centre_idx)
+    return centre_idx, centres, knn_indices(centres, xyz, num_neighbours)
+
+
+def stage_projection(xyz, features, folded):
+    """A stage's input `[f; p]` times its first folded kernel: `[B, N, dims[0]]`."""
+    return rows_matmul(jnp.concatenate([features, xyz], axis=-1), folded[0][0])
+
+
+def add_position(features, centres, pos):
+    """The last stage's features plus the position Dense of their centres (eval)."""
+    kernel, bias = pos
+    return features + (small_matmul(centres, kernel) + bias)
