@@ -1,6 +1,11 @@
 """The paper-size eval forward of two or more checkouts, alternated in one process.
 
   python bench/compare_forward.py /work/main /work/wt-speed [--batch 1] [--rounds 30]
+      [--train]
+
+`--train`: the training step instead (value_and_grad of bench_model's triplet loss in train
+mode, then an Adam update; run it under `scripts/with_jemalloc.sh`, batch 16 as
+bench_model's row); the difference printed is then the largest one of the updated params.
 
 Each checkout's `lcpr_jax` is imported in turn (the modules of the previous one are dropped
 from `sys.modules` first; the compiled forwards keep their own code), compiled for the same
@@ -20,7 +25,7 @@ import numpy as np
 _PACKAGES = ("lcpr_jax", "configs", "tests")
 
 
-def compile_forward(root: str, batch: int):
+def compile_forward(root: str, batch: int, train: bool = False):
     """(compiled forward, variables, images, points) of the checkout at `root`."""
     import jax
 
@@ -38,6 +43,8 @@ def compile_forward(root: str, batch: int):
         variables = random_variables(model, images[:1], points[:1], seed=0)
     finally:
         sys.path.remove(root)
+    if train:
+        return _train_step(model, variables, images, points)
     compiled = (
         jax.jit(lambda v, i, p: model.apply(v, i, p, train=False))
         .lower(variables, images, points)
@@ -46,27 +53,72 @@ def compile_forward(root: str, batch: int):
     return compiled, variables, images, points
 
 
+def _train_step(model, variables, images, points):
+    """(compiled step, its state, images, points): bench_model's training step."""
+    import jax
+    import jax.numpy as jnp
+    import optax
+
+    def loss_of(desc):  # bench_model.loss_jax: tuples of 4 frames, margin 0.5
+        d = desc.reshape(-1, 4, desc.shape[-1])
+        d_pos = jnp.linalg.norm(d[:, 0] - d[:, 1], axis=-1)
+        d_neg = jnp.linalg.norm(d[:, 2:] - d[:, :1], axis=-1)
+        return jnp.mean(jax.nn.relu(0.5 + d_pos[:, None] - d_neg))
+
+    tx = optax.adam(1e-4)
+
+    def step(state, images, points):
+        params, opt_state, batch_stats = state
+
+        def loss_fn(p):
+            variables = {"params": p, "batch_stats": batch_stats}
+            desc, new = model.apply(variables, images, points, train=True, mutable=["batch_stats"])
+            return loss_of(desc), new["batch_stats"]
+
+        (_, stats), grads = jax.value_and_grad(loss_fn, has_aux=True)(params)
+        updates, opt_state = tx.update(grads, opt_state, params)
+        return optax.apply_updates(params, updates), opt_state, stats
+
+    state = (variables["params"], tx.init(variables["params"]), variables["batch_stats"])
+    compiled = jax.jit(step).lower(state, images, points).compile()
+    return compiled, state, images, points
+
+
+def _first_leaves(out):
+    """The updated params of a step's output, flattened and concatenated (to compare)."""
+    import jax
+    import jax.numpy as jnp
+
+    return jnp.concatenate([leaf.ravel() for leaf in jax.tree.leaves(out[0])])
+
+
 def main():
+    import jax
+
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("roots", nargs="+", help="checkouts with lcpr_jax/, configs/, tests/")
     parser.add_argument("--batch", type=int, default=1)
     parser.add_argument("--rounds", type=int, default=30)
+    parser.add_argument("--train", action="store_true", help="time the training step")
     args = parser.parse_args()
     roots = [os.path.abspath(r) for r in args.roots]
-    fns = {root: compile_forward(root, args.batch) for root in roots}
-    outs = {root: np.asarray(c(v, i, p)) for root, (c, v, i, p) in fns.items()}
+    fns = {root: compile_forward(root, args.batch, args.train) for root in roots}
+    flat = _first_leaves if args.train else (lambda out: out)
+    outs = {root: np.asarray(flat(c(v, i, p))) for root, (c, v, i, p) in fns.items()}
     for root in roots[1:]:
         diff = float(np.abs(outs[root] - outs[roots[0]]).max())
-        print(f"{root}: largest descriptor difference to {roots[0]}: {diff:.2e}")
+        what = "updated-param" if args.train else "descriptor"
+        print(f"{root}: largest {what} difference to {roots[0]}: {diff:.2e}")
     wall = {root: [] for root in roots}
     cpu = {root: [] for root in roots}
     for _ in range(args.rounds):
         for root, (c, v, i, p) in fns.items():
             c0, t0 = time.process_time(), time.perf_counter()
-            c(v, i, p).block_until_ready()
+            jax.block_until_ready(c(v, i, p))
             wall[root].append(time.perf_counter() - t0)
             cpu[root].append(time.process_time() - c0)
-    print(f"paper-size eval forward, batch {args.batch}, {args.rounds} alternated rounds")
+    what = "training step" if args.train else "eval forward"
+    print(f"paper-size {what}, batch {args.batch}, {args.rounds} alternated rounds")
     print("| checkout | median ms | min ms | min CPU ms |")
     print("|---|---:|---:|---:|")
     for root in roots:

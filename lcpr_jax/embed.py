@@ -93,6 +93,10 @@ class BranchParallelForward:
     def _finish(self, variables, image, point_tokens, point_seq):
         """The interaction blocks and the fusion tail, once the point part is dispatched and
         the image part is running (`image`: its future)."""
+        return self._tail(variables, *self._interact(variables, image, point_tokens, point_seq))
+
+    def _interact(self, variables, image, point_tokens, point_seq):
+        """(image sequence, point sequence, image raw, point raw) for the fusion tail."""
         run = self._run
         image_tokens, image_raw = image.result()
         if self._interaction:
@@ -107,7 +111,7 @@ class BranchParallelForward:
         else:
             new_image, new_points = image_tokens, point_seq
             point_raw = self._point_raw(variables, point_tokens)
-        return self._tail(variables, new_image, new_points, image_raw, point_raw)
+        return new_image, new_points, image_raw, point_raw
 
 
 class SplitPointForward(BranchParallelForward):
@@ -128,12 +132,12 @@ class SplitPointForward(BranchParallelForward):
     are computed once per `variables` object (the loop detector passes the same one).
     """
 
-    def __init__(self, model, share: float = 0.75):
+    def __init__(self, model, share: float = 0.75, tail_share: float = 0.6):
+        from lcpr_jax.models import fusion_stage, netvlad, transformer
         from lcpr_jax.models import point_embed as pe
-        from lcpr_jax.models import transformer
 
         super().__init__(model)
-        self._share = float(share)
+        self._share, self._tail_share = float(share), float(tail_share)
         stages = list(zip(model.num_centres, strict=True))
         k, start = model.num_neighbours, model.fps_start_index
         heads, ratio, depth = model.num_heads, model.mlp_ratio, model.depth
@@ -174,12 +178,39 @@ class SplitPointForward(BranchParallelForward):
         self._sequence = jax.jit(sequence)
         self._folded = None  # (variables, folded point weights)
 
+        vlad = (model.vlad_expansion, model.vlad_groups, model.vlad_clusters)
+        irffn = model.fusion_stage == "irffn"
+        branches, output_dim = tuple(model.branches), model.vlad_output_dim
+
+        def tail_rows(params, stats, image_seq, point_seq, lo, hi):
+            fused = jnp.concatenate([image_seq, point_seq], axis=1)
+            if irffn:
+                rows = fusion_stage.irffn_rows(params["fusion"], stats["fusion"], fused, lo, hi)
+            else:
+                rows = fused[:, lo:hi]
+            return netvlad.nextvlad_token_sums(
+                params["fusion_vlad"], stats["fusion_vlad"], rows, *vlad
+            )
+
+        def tail_finish(params, stats, sums, raw):
+            weighted = sums[0][0] + sums[1][0]
+            assigned = sums[0][1] + sums[1][1]
+            raw = dict(raw)
+            vp, vs = params["fusion_vlad"], stats["fusion_vlad"]
+            raw["fusion"] = netvlad.nextvlad_from_sums(vp, vs, weighted, assigned, output_dim)
+            return netvlad.l2_normalize(jnp.concatenate([raw[b] for b in branches], axis=-1))
+
+        self._tail_rows = jax.jit(tail_rows, static_argnames=("lo", "hi"))
+        self._tail_finish = jax.jit(tail_finish)
+
     @staticmethod
     def applies_to(model) -> bool:
         """BranchParallelForward's models whose point part is LCPRNet's PointEmbed and
         TransformerEncoder."""
         fields = ("num_centres", "num_neighbours", "fps_start_index", "depth", "num_heads")
-        return BranchParallelForward.applies_to(model) and all(hasattr(model, f) for f in fields)
+        if not all(hasattr(model, f) for f in fields + ("vlad_groups", "fusion_stage")):
+            return False
+        return BranchParallelForward.applies_to(model) and model.fusion_stage in ("irffn", "concat")
 
     def _point_weights(self, variables):
         if self._folded is None or self._folded[0] is not variables:
@@ -220,7 +251,20 @@ class SplitPointForward(BranchParallelForward):
             mine = self._layer(encoder, parts, lo=0, hi=cut, last=last)
             parts = (jax.block_until_ready(mine), other.result())
         point_tokens, point_seq = self._sequence(parts, xyz)
-        return self._finish(variables, image, point_tokens, point_seq)
+        new_image, new_points, image_raw, point_raw = self._interact(
+            variables, image, point_tokens, point_seq
+        )
+        # The fusion tail's token rows on both threads (the caller's interaction block is
+        # the shorter one, so it takes more rows), then the NeXtVLAD's rest on the caller.
+        params, stats = variables["params"], variables["batch_stats"]
+        total = new_image.shape[1] + new_points.shape[1]
+        cut = max(1, min(total - 1, round(total * self._tail_share)))
+        other = self._run(
+            lambda: self._tail_rows(params, stats, new_image, new_points, lo=cut, hi=total)
+        )
+        mine = self._tail_rows(params, stats, new_image, new_points, lo=0, hi=cut)
+        sums = (jax.block_until_ready(mine), other.result())
+        return self._tail_finish(params, stats, sums, {**image_raw, **point_raw})
 
 
 def _is_module(obj) -> bool:

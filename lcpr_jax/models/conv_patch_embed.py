@@ -5,6 +5,7 @@ import jax
 from jax import lax
 
 from lcpr_jax.models.batch_norm import fold_batch_norm
+from lcpr_jax.models.dense import Dense
 from lcpr_jax.models.init import layer_init
 
 
@@ -68,7 +69,7 @@ class ConvPatchEmbed(nn.Module):
         # [B, h/P, P, w/P, P, C] -> [B, h/P, w/P, P, P, C]: each patch flattened row-major.
         x = x.reshape(b, h // p, p, w // p, p, c).transpose(0, 1, 3, 2, 4, 5)
         x = x.reshape(b, (h // p) * (w // p), p * p * c)
-        return nn.Dense(self.token_dim, name="proj", **layer_init(self.init_scheme, x.shape[-1]))(x)
+        return Dense(self.token_dim, name="proj", **layer_init(self.init_scheme, x.shape[-1]))(x)
 
 
 def num_patches(image_size, patch_size: int) -> int:

@@ -4,6 +4,7 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
+from lcpr_jax.models.dense import Dense
 from lcpr_jax.models.init import layer_init
 from lcpr_jax.models.transformer import attend, split_heads
 
@@ -23,11 +24,11 @@ class CrossAttention(nn.Module):
     def __call__(self, x: jax.Array, other: jax.Array) -> jax.Array:
         """x `[B, T, D]`, other `[B, S, D]` -> `[B, T, D]`."""
         init = layer_init(self.init_scheme, self.dim)
-        w_qk = nn.Dense(self.dim, name="qk", **init)
+        w_qk = Dense(self.dim, name="qk", **init)
         q = split_heads(w_qk(x), self.num_heads)
         k = split_heads(w_qk(other), self.num_heads)
-        v = split_heads(nn.Dense(self.dim, name="value", **init)(other), self.num_heads)
-        return nn.Dense(self.dim, name="out", **init)(attend(q, k, v))
+        v = split_heads(Dense(self.dim, name="value", **init)(other), self.num_heads)
+        return Dense(self.dim, name="out", **init)(attend(q, k, v))
 
 
 class InteractionBlock(nn.Module):
@@ -46,15 +47,15 @@ class InteractionBlock(nn.Module):
         )
         h = jnp.concatenate([attended, x], axis=-1)
         h = nn.gelu(
-            nn.Dense(
+            Dense(
                 self.mlp_ratio * self.dim, name="fc1", **layer_init(self.init_scheme, 2 * self.dim)
             )(h),
             approximate=False,
         )
         h = nn.Dropout(self.dropout, deterministic=not train)(h)
-        h = nn.Dense(
-            self.dim, name="fc2", **layer_init(self.init_scheme, self.mlp_ratio * self.dim)
-        )(h)
+        h = Dense(self.dim, name="fc2", **layer_init(self.init_scheme, self.mlp_ratio * self.dim))(
+            h
+        )
         return x + nn.Dropout(self.dropout, deterministic=not train)(h)
 
 

@@ -4,6 +4,7 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
+from lcpr_jax.models.dense import Dense
 from lcpr_jax.models.init import layer_init
 
 
@@ -50,7 +51,7 @@ class NeXtVLAD(nn.Module):
             )
 
         def dense(features, fan_in, **kwargs):
-            return nn.Dense(features, **kwargs, **layer_init(self.init_scheme, fan_in))
+            return Dense(features, **kwargs, **layer_init(self.init_scheme, fan_in))
 
         x = dense(wide, d, name="expand")(x)  # [B, T, lambda*D]
         attention = nn.sigmoid(dense(g, wide, name="group_attention")(x))  # [B, T, G]
@@ -70,3 +71,40 @@ class NeXtVLAD(nn.Module):
             bn("bn_gate")(dense(self.output_dim, self.output_dim, use_bias=False, name="gate")(out))
         )
         return out * gates
+
+
+# NeXtVLAD in eval mode as two functions of its variables, for embed.SplitPointForward: the
+# per-token work and its sums over tokens for any subset of the tokens, then the rest from
+# the sums of all subsets (the same modules; only the order of the token sums differs).
+def _eval_bn(params, stats, name, x):
+    variables = {"params": params[name], "batch_stats": stats[name]}
+    return nn.BatchNorm(use_running_average=True).apply(variables, x)
+
+
+def nextvlad_token_sums(params, stats, x, expansion: int, groups: int, clusters: int):
+    """Tokens `[B, T', D]` -> (sum over them of the soft-assigned group features
+    `[B, sub, K]`, sum of the assignments `[B, K]`), as NeXtVLAD.__call__ (eval) makes them."""
+    b, t, d = x.shape
+    wide = expansion * d
+    sub = wide // groups
+    x = nn.Dense(wide).apply({"params": params["expand"]}, x)
+    attention = nn.sigmoid(nn.Dense(groups).apply({"params": params["group_attention"]}, x))
+    logits = nn.Dense(groups * clusters, use_bias=False).apply(
+        {"params": params["cluster_logits"]}, x
+    )
+    logits = _eval_bn(params, stats, "bn_logits", logits)
+    assign = jax.nn.softmax(logits.reshape(b, t, groups, clusters), axis=-1) * attention[..., None]
+    xg = x.reshape(b, t, groups, sub)
+    return jnp.einsum("btgk,btgd->bdk", assign, xg), jnp.sum(assign, axis=(1, 2))
+
+
+def nextvlad_from_sums(params, stats, weighted, assigned, output_dim: int):
+    """NeXtVLAD's descriptor `[B, output_dim]` from the token sums of all tokens."""
+    b, sub, k = weighted.shape
+    vlad = weighted - assigned[:, None] * params["centres"]
+    vlad = l2_normalize(vlad, axis=1).reshape(b, sub * k)
+    vlad = _eval_bn(params, stats, "bn_vlad", vlad)
+    out = nn.Dense(output_dim, use_bias=False).apply({"params": params["reduce"]}, vlad)
+    out = _eval_bn(params, stats, "bn_out", out)
+    gate = nn.Dense(output_dim, use_bias=False).apply({"params": params["gate"]}, out)
+    return out * nn.sigmoid(_eval_bn(params, stats, "bn_gate", gate))

@@ -8,6 +8,7 @@ import jax.numpy as jnp
 from jax import lax
 
 from lcpr_jax.models.batch_norm import affine_of, fold_batch_norm, small_matmul
+from lcpr_jax.models.dense import Dense
 from lcpr_jax.models.init import layer_init
 from lcpr_jax.ops import farthest_point_sample, gather_points, knn_indices
 from lcpr_jax.ops.matmul import dense_dot_general, rows_matmul
@@ -194,7 +195,7 @@ class PointEmbed(nn.Module):
                 self.init_scheme,
                 name=f"stage{s}",
             )(xyz, f, train)
-        pos = nn.Dense(self.token_dim, name="pos", **layer_init(self.init_scheme, 3))
+        pos = Dense(self.token_dim, name="pos", **layer_init(self.init_scheme, 3))
         if fold:  # the same Dense 3 -> D as multiply-adds (models/batch_norm.small_matmul)
             v = pos.variables["params"]
             return add_position(f, xyz, (v["kernel"], v["bias"])), xyz

@@ -3,6 +3,7 @@
 import flax.linen as nn
 import jax
 
+from lcpr_jax.models.dense import Dense
 from lcpr_jax.models.init import layer_init
 
 LN_EPS = 1e-6
@@ -33,11 +34,11 @@ class SelfAttention(nn.Module):
     def __call__(self, x: jax.Array) -> jax.Array:
         """`[B, T, D]` -> `[B, T, D]`."""
         init = layer_init(self.init_scheme, x.shape[-1])
-        q = split_heads(nn.Dense(self.dim, name="query", **init)(x), self.num_heads)
+        q = split_heads(Dense(self.dim, name="query", **init)(x), self.num_heads)
         # No key bias: q.b_k is the same for every key, so softmax cancels it (zero gradient).
-        k = split_heads(nn.Dense(self.dim, use_bias=False, name="key", **init)(x), self.num_heads)
-        v = split_heads(nn.Dense(self.dim, name="value", **init)(x), self.num_heads)
-        return nn.Dense(self.dim, name="out", **layer_init(self.init_scheme, self.dim))(
+        k = split_heads(Dense(self.dim, use_bias=False, name="key", **init)(x), self.num_heads)
+        v = split_heads(Dense(self.dim, name="value", **init)(x), self.num_heads)
+        return Dense(self.dim, name="out", **layer_init(self.init_scheme, self.dim))(
             attend(q, k, v)
         )
 
@@ -53,11 +54,11 @@ class Mlp(nn.Module):
     @nn.compact
     def __call__(self, x: jax.Array, train: bool = False) -> jax.Array:
         h = nn.gelu(
-            nn.Dense(self.hidden_dim, name="fc1", **layer_init(self.init_scheme, x.shape[-1]))(x),
+            Dense(self.hidden_dim, name="fc1", **layer_init(self.init_scheme, x.shape[-1]))(x),
             approximate=False,
         )
         h = nn.Dropout(self.dropout, deterministic=not train)(h)
-        return nn.Dense(self.dim, name="fc2", **layer_init(self.init_scheme, self.hidden_dim))(h)
+        return Dense(self.dim, name="fc2", **layer_init(self.init_scheme, self.hidden_dim))(h)
 
 
 class EncoderLayer(nn.Module):
