@@ -5,7 +5,8 @@
 
 `--train`: the training step instead (value_and_grad of bench_model's triplet loss in train
 mode, then an Adam update; run it under `scripts/with_jemalloc.sh`, batch 16 as
-bench_model's row); the difference printed is then the largest one of the updated params.
+bench_model's row); the difference printed is then the largest one of the gradients, relative to the largest
+gradient entry.
 
 Each checkout's `lcpr_jax` is imported in turn (the modules of the previous one are dropped
 from `sys.modules` first; the compiled forwards keep their own code), compiled for the same
@@ -85,11 +86,14 @@ def _train_step(model, variables, images, points):
 
 
 def _first_leaves(out):
-    """The updated params of a step's output, flattened and concatenated (to compare)."""
+    """The gradient of a step (Adam's first moment after one step, 0.1 g), flattened and
+    divided by its largest entry: Adam's update lr * g / |g| turns rounding in a gradient
+    entry near 0 into a difference of up to 2 lr, so updated params are not compared."""
     import jax
     import jax.numpy as jnp
 
-    return jnp.concatenate([leaf.ravel() for leaf in jax.tree.leaves(out[0])])
+    g = jnp.concatenate([leaf.ravel() for leaf in jax.tree.leaves(out[1][0].mu)])
+    return g / jnp.abs(g).max()
 
 
 def main():
@@ -107,7 +111,7 @@ def main():
     outs = {root: np.asarray(flat(c(v, i, p))) for root, (c, v, i, p) in fns.items()}
     for root in roots[1:]:
         diff = float(np.abs(outs[root] - outs[roots[0]]).max())
-        what = "updated-param" if args.train else "descriptor"
+        what = "relative gradient" if args.train else "descriptor"
         print(f"{root}: largest {what} difference to {roots[0]}: {diff:.2e}")
     wall = {root: [] for root in roots}
     cpu = {root: [] for root in roots}
