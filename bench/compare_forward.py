@@ -5,8 +5,8 @@
 
 `--train`: the training step instead (value_and_grad of bench_model's triplet loss in train
 mode, then an Adam update; run it under `scripts/with_jemalloc.sh`, batch 16 as
-bench_model's row); the difference printed is then the largest one of the gradients, relative to the largest
-gradient entry.
+bench_model's row); the difference printed is then the largest one of the gradients,
+relative to the largest gradient entry.
 
 Each checkout's `lcpr_jax` is imported in turn (the modules of the previous one are dropped
 from `sys.modules` first; the compiled forwards keep their own code), compiled for the same
