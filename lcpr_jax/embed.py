@@ -132,12 +132,20 @@ class SplitPointForward(BranchParallelForward):
     are computed once per `variables` object (the loop detector passes the same one).
     """
 
-    def __init__(self, model, share: float = 0.75, tail_share: float = 0.6):
+    def __init__(
+        self,
+        model,
+        share: float = 0.75,
+        tail_share: float = 0.6,
+        split_encoder: bool = True,
+        split_tail: bool = True,
+    ):
         from lcpr_jax.models import fusion_stage, netvlad, transformer
         from lcpr_jax.models import point_embed as pe
 
         super().__init__(model)
         self._share, self._tail_share = float(share), float(tail_share)
+        self._split_encoder, self._split_tail = bool(split_encoder), bool(split_tail)
         stages = list(zip(model.num_centres, strict=True))
         k, start = model.num_neighbours, model.fps_start_index
         heads, ratio, depth = model.num_heads, model.mlp_ratio, model.depth
@@ -245,6 +253,9 @@ class SplitPointForward(BranchParallelForward):
         cut = tokens // 2
         for i in range(self._depth):
             last = (i, i == self._depth - 1)
+            if not self._split_encoder:  # the caller alone (its intra-op threads only)
+                parts = (self._layer(encoder, parts, lo=0, hi=tokens, last=last),)
+                continue
             other = self._run(
                 lambda x=parts, last=last: self._layer(encoder, x, lo=cut, hi=tokens, last=last)
             )
@@ -256,6 +267,8 @@ class SplitPointForward(BranchParallelForward):
         )
         # The fusion tail's token rows on both threads (the caller's interaction block is
         # the shorter one, so it takes more rows), then the NeXtVLAD's rest on the caller.
+        if not self._split_tail:
+            return self._tail(variables, new_image, new_points, image_raw, point_raw)
         params, stats = variables["params"], variables["batch_stats"]
         total = new_image.shape[1] + new_points.shape[1]
         cut = max(1, min(total - 1, round(total * self._tail_share)))
