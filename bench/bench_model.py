@@ -33,6 +33,17 @@ Profile of the JAX training step (paper size, batch 16, jax 0.10.2 on the 2-core
   memory-bound passes over the `[B, S, k, C]` neighbourhoods (BatchNorm statistics and
   their backward reductions, ReLU and the max over k: 134 MB a pass at stage 0) and the
   IRFFN / NeXtVLAD elementwise work; FPS and kNN (while loops, no gradient) ~6 %.
+- Branch speed3 (issue 18): the other Dense layers (encoders, interaction blocks, IRFFN,
+  NeXtVLADs, the image stem's projection) had the same trouble on `[B, T, D]` inputs:
+  value_and_grad of one Dense + GELU at b16 took 313 ms (IRFFN fc1, 256 -> 1024 on 16 x 376
+  tokens), 149 (NeXtVLAD cluster logits) and 29 (a point-encoder Dense) of CPU time, and
+  107, 83 and 17 ms with `rows_matmul` (bit-identical gradients: one chunk). Every Dense
+  now uses it (`lcpr_jax/models/dense.py`): the whole step's CPU time fell 8-10 % side by
+  side (`bench/compare_forward.py /work/main TREE --train --batch 16`, shared, load 2.3-3.1).
+  The step's trace after it (shared): products 54 %, element-wise passes 29 % (mostly the
+  grouping stages' `[B, S, k, C]` arrays), copies 6 %, reductions 6 %, gathers and
+  scatters 5 %. Taking the max over k before the stages' last BatchNorm + ReLU in train
+  mode (exact) changed the step's CPU time by < 1 %: not kept.
 - Measured here with the machine shared (load 14-16), one run: training step b16 JAX 0.59
   frames/s, PyTorch with cached indices 0.37 (1.60x), 0.36 of JAX's matmul peak in the run;
   forward b16 2.33x, b1 10x (PyTorch's two threads lose most under load: take idle figures
