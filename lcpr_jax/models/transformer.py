@@ -3,6 +3,7 @@
 import flax.linen as nn
 import jax
 
+from lcpr_jax.models.dense import Dense
 from lcpr_jax.models.init import layer_init
 
 LN_EPS = 1e-6
@@ -33,11 +34,11 @@ class SelfAttention(nn.Module):
     def __call__(self, x: jax.Array) -> jax.Array:
         """`[B, T, D]` -> `[B, T, D]`."""
         init = layer_init(self.init_scheme, x.shape[-1])
-        q = split_heads(nn.Dense(self.dim, name="query", **init)(x), self.num_heads)
+        q = split_heads(Dense(self.dim, name="query", **init)(x), self.num_heads)
         # No key bias: q.b_k is the same for every key, so softmax cancels it (zero gradient).
-        k = split_heads(nn.Dense(self.dim, use_bias=False, name="key", **init)(x), self.num_heads)
-        v = split_heads(nn.Dense(self.dim, name="value", **init)(x), self.num_heads)
-        return nn.Dense(self.dim, name="out", **layer_init(self.init_scheme, self.dim))(
+        k = split_heads(Dense(self.dim, use_bias=False, name="key", **init)(x), self.num_heads)
+        v = split_heads(Dense(self.dim, name="value", **init)(x), self.num_heads)
+        return Dense(self.dim, name="out", **layer_init(self.init_scheme, self.dim))(
             attend(q, k, v)
         )
 
@@ -53,11 +54,11 @@ class Mlp(nn.Module):
     @nn.compact
     def __call__(self, x: jax.Array, train: bool = False) -> jax.Array:
         h = nn.gelu(
-            nn.Dense(self.hidden_dim, name="fc1", **layer_init(self.init_scheme, x.shape[-1]))(x),
+            Dense(self.hidden_dim, name="fc1", **layer_init(self.init_scheme, x.shape[-1]))(x),
             approximate=False,
         )
         h = nn.Dropout(self.dropout, deterministic=not train)(h)
-        return nn.Dense(self.dim, name="fc2", **layer_init(self.init_scheme, self.hidden_dim))(h)
+        return Dense(self.dim, name="fc2", **layer_init(self.init_scheme, self.hidden_dim))(h)
 
 
 class EncoderLayer(nn.Module):
@@ -110,4 +111,41 @@ class TransformerEncoder(nn.Module):
         return nn.LayerNorm(LN_EPS, name="ln_out")(x)
 
 
-__all__ = ["EncoderLayer", "Mlp", "SelfAttention", "TransformerEncoder", "attend", "split_heads"]
+def encoder_layer_rows(params, x: jax.Array, lo: int, hi: int, num_heads: int, mlp_ratio: int):
+    """Rows `[lo, hi)` of `EncoderLayer(...).apply({"params": params}, x)` in eval mode.
+
+    The same modules on those rows: the keys and values come from every token, queries,
+    attention, residuals and the MLP from the rows alone (each token's output depends on
+    the others only through the keys and values), so two threads can each take some rows
+    (`embed.SplitPointForward`).
+    """
+    dim = x.shape[-1]
+    ln = nn.LayerNorm(LN_EPS)
+    h = ln.apply({"params": params["ln1"]}, x)
+    attn = params["attn"]
+    q = nn.Dense(dim).apply({"params": attn["query"]}, h[:, lo:hi])
+    k = nn.Dense(dim, use_bias=False).apply({"params": attn["key"]}, h)
+    v = nn.Dense(dim).apply({"params": attn["value"]}, h)
+    heads = [split_heads(t, num_heads) for t in (q, k, v)]
+    rows = x[:, lo:hi] + nn.Dense(dim).apply({"params": attn["out"]}, attend(*heads))
+    mlp = Mlp(dim, mlp_ratio * dim).apply(
+        {"params": params["mlp"]}, ln.apply({"params": params["ln2"]}, rows)
+    )
+    return rows + mlp
+
+
+def final_norm(params, x: jax.Array) -> jax.Array:
+    """TransformerEncoder's last LayerNorm (`params`: the encoder's params) on any rows."""
+    return nn.LayerNorm(LN_EPS).apply({"params": params["ln_out"]}, x)
+
+
+__all__ = [
+    "EncoderLayer",
+    "encoder_layer_rows",
+    "final_norm",
+    "Mlp",
+    "SelfAttention",
+    "TransformerEncoder",
+    "attend",
+    "split_heads",
+]
