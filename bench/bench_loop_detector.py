@@ -106,23 +106,22 @@ def bench(
 
     # --plain: the one-executable forward (embed.make_forward) timed after each frame's, to
     # compare it with the detector's (embed.BranchParallelForward for LCPRNet) side by side.
-    plain_forward = make_forward(build_model(model_config)) if plain else None
-    plain_emb, plain_diff = [], None
-    if plain_forward is not None:
+    def difference_from_detector(forward):
+        """Largest difference between `forward`'s descriptor and the detector's (compiles it)."""
+        if forward is None:
+            return None
         images, points = det.preprocess(image, scan)
-        a = np.asarray(plain_forward(det._variables, images, points))
+        a = np.asarray(forward(det._variables, images, points))
         b = np.asarray(det._forward(det._variables, images, points))
-        plain_diff = float(np.abs(a - b).max())
+        return float(np.abs(a - b).max())
+
+    plain_forward = make_forward(build_model(model_config)) if plain else None
+    plain_emb, plain_diff = [], difference_from_detector(plain_forward)
     # --split: embed.SplitPointForward timed after each frame's, side by side.
     model = build_model(model_config)
     split = split and SplitPointForward.applies_to(model)
     split_forward = SplitPointForward(model) if split else None
-    split_emb, split_diff = [], None
-    if split_forward is not None:
-        images, points = det.preprocess(image, scan)
-        a = np.asarray(split_forward(det._variables, images, points))
-        b = np.asarray(det._forward(det._variables, images, points))
-        split_diff = float(np.abs(a - b).max())
+    split_emb, split_diff = [], difference_from_detector(split_forward)
     pre, emb, search, total = [], [], [], []
     cpu = []  # this process's CPU time a frame (all threads): steadier on a shared machine
     for _ in range(frames):
