@@ -38,11 +38,14 @@ them, and link them beside 05-train (data.root must hold every training sequence
 (about 10 s a town of 300 frames on 2 busy cores). Each town is mined for tuples on its own
 (data.shared_world_frame is off), so no town's places pair with 05's.
 
-Target run (issue 17): about 60 CPU-minutes of training, e.g. on this 2-core machine
-  python train.py --config configs/kitti_bev.py:lidar_only --workdir runs/kitti_bev \
-      --config.train.max_steps=3000
-(1.0-1.5 CPU-s a step on 2 busy cores, validations included, in two 500-step runs; README
-"Real KITTI geometry" has the shorter runs and their figures).
+Target run (issue 17): at most 60 CPU-minutes of training. The best so far (0.80 max F1 on
+06 at its last checkpoint, against Scan Context's 0.95; 32.6 CPU-minutes on 2 cores):
+  bash scripts/with_jemalloc.sh python train.py --config configs/kitti_bev.py:lidar_only \
+      --workdir runs/kitti_bev_long --config.model.vlad_clusters=64 \
+      --config.model.vlad_output_dim=256 --config.train.max_steps=2500 \
+      --config.train.eval_every=250 --config.train.checkpoint_every=250
+(jemalloc: the system malloc spent ~30 % of the CPU time in the kernel here; README "Real
+KITTI geometry" has the shorter runs and their figures).
 """
 
 from configs import default
