@@ -1,7 +1,7 @@
 """Time per frame of the online loop detector: preprocess + embed + search a 10 000-frame database.
 
   python bench/bench_loop_detector.py [--variants default paper] [--db 10000] [--frames 10]
-      [--plain] [--split]
+      [--plain]
 
 The input is a KITTI-sized frame (1241 x 376 RGB image, 120 000-point scan). The network
 weights are random (timing does not depend on their values), drawn from the shapes of
@@ -22,13 +22,10 @@ interaction blocks beside each other; the same descriptors); the row's `forward`
 `--plain` also times the one-executable forward (`embed.make_forward`) after each frame:
 `embed_plain_ms` against `embed_ms`, side by side. Shared machine, jemalloc: at load 1.4
 embed 61.7 against 67.9 ms median (fastest 40.9 / 45.9); at load 3-3.6 within noise.
-Branch speed3 (issue 18): `--split` also times `embed.SplitPointForward` after each frame
-(`embed_split_ms`), which shares the point part between the two threads as well (FPS + kNN
-and the per-point MLPs beside the image part, then each grouping stage's centres, each
-point-encoder layer's tokens and the fusion tail's tokens split between the threads; the
-same descriptors within 1e-7). On the shared machine (load 2.5-4.5, one core taken by
-another job) it was no faster than BranchParallelForward (median 77-87 ms against 74-88);
-it needs two free cores, so it is not the detector's default until an idle run says so.
+Tried and removed (issue 18, branch speed3): a forward that also split the point part
+between the two threads (each grouping stage's centres, each encoder layer's tokens, the
+fusion tail's tokens; same descriptors within 2e-7) was slower than BranchParallelForward
+both shared (embed median 62.1 against 54.7 ms at load 3.5) and idle (49.1 against 44.5 ms).
 Run under `scripts/with_jemalloc.sh` (as `make bench` does) to spare the forward's ~500
 page faults a call; the row's `malloc` says which allocator ran.
 """
@@ -72,11 +69,9 @@ def _random_variables(model, data_config, seed=0):
     )
 
 
-def bench(
-    variant: str, db_size: int, frames: int, workdir: str | None, plain: bool, split: bool = False
-) -> dict:
+def bench(variant: str, db_size: int, frames: int, workdir: str | None, plain: bool) -> dict:
     from configs.default import get_config
-    from lcpr_jax.embed import SplitPointForward, make_forward
+    from lcpr_jax.embed import make_forward
     from lcpr_jax.evaluation.loop_detector import LoopDetector
     from lcpr_jax.models import build_model, descriptor_dim
 
@@ -117,11 +112,6 @@ def bench(
 
     plain_forward = make_forward(build_model(model_config)) if plain else None
     plain_emb, plain_diff = [], difference_from_detector(plain_forward)
-    # --split: embed.SplitPointForward timed after each frame's, side by side.
-    model = build_model(model_config)
-    split = split and SplitPointForward.applies_to(model)
-    split_forward = SplitPointForward(model) if split else None
-    split_emb, split_diff = [], difference_from_detector(split_forward)
     pre, emb, search, total = [], [], [], []
     cpu = []  # this process's CPU time a frame (all threads): steadier on a shared machine
     for _ in range(frames):
@@ -142,10 +132,6 @@ def bench(
             t0 = time.perf_counter()
             jax.block_until_ready(plain_forward(det._variables, images, points))
             plain_emb.append(time.perf_counter() - t0)
-        if split_forward is not None:
-            t0 = time.perf_counter()
-            jax.block_until_ready(split_forward(det._variables, images, points))
-            split_emb.append(time.perf_counter() - t0)
     ms = lambda xs: 1000 * float(np.median(xs))  # noqa: E731
     row = {
         "config": config_name,
@@ -171,12 +157,6 @@ def bench(
             embed_plain_min_ms=round(1000 * min(plain_emb), 2),
             plain_max_difference=plain_diff,
         )
-    if split_forward is not None:
-        row.update(
-            embed_split_ms=round(ms(split_emb), 2),
-            embed_split_min_ms=round(1000 * min(split_emb), 2),
-            split_max_difference=split_diff,
-        )
     return row
 
 
@@ -191,17 +171,10 @@ def main():
         action="store_true",
         help="also time the one-executable forward after each frame (embed_plain_ms)",
     )
-    parser.add_argument(
-        "--split",
-        action="store_true",
-        help="also time embed.SplitPointForward after each frame (embed_split_ms)",
-    )
     args = parser.parse_args()
     import jax
 
-    rows = [
-        bench(v, args.db, args.frames, args.workdir, args.plain, args.split) for v in args.variants
-    ]
+    rows = [bench(v, args.db, args.frames, args.workdir, args.plain) for v in args.variants]
     print(f"loop detector per frame, {jax.devices()[0].platform}, database {args.db} frames")
     print(
         "| config | D | preprocess ms | embed ms | search ms | total ms | min total ms "
@@ -221,14 +194,6 @@ def main():
                 f"forward {r['embed_plain_ms']} ms, alternated frame by frame; fastest "
                 f"{r['embed_min_ms']} / {r['embed_plain_min_ms']} ms; descriptors differ by "
                 f"{r['plain_max_difference']:.1e}"
-            )
-    for r in rows:
-        if "embed_split_ms" in r:
-            print(
-                f"{r['config']}: SplitPointForward {r['embed_split_ms']} ms median, fastest "
-                f"{r['embed_split_min_ms']} ms, alternated frame by frame with the detector's "
-                f"{r['forward']} ({r['embed_ms']} / {r['embed_min_ms']} ms); descriptors differ "
-                f"by {r['split_max_difference']:.1e}"
             )
     print(json.dumps({"bench": "loop_detector", "device": jax.devices()[0].platform, "rows": rows}))
 

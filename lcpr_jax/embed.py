@@ -5,7 +5,6 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from lcpr_jax.data.cache import SequenceCache
@@ -88,11 +87,6 @@ class BranchParallelForward:
             raise ValueError(f"{type(self).__name__}: no extra inputs, got {sorted(extra)}")
         image = self._run(self._image, variables, images)
         point_tokens, point_seq = self._points(variables, points)
-        return self._finish(variables, image, point_tokens, point_seq)
-
-    def _finish(self, variables, image, point_tokens, point_seq):
-        """The interaction blocks and the fusion tail, once the point part is dispatched and
-        the image part is running (`image`: its future)."""
         return self._tail(variables, *self._interact(variables, image, point_tokens, point_seq))
 
     def _interact(self, variables, image, point_tokens, point_seq):
@@ -112,172 +106,6 @@ class BranchParallelForward:
             new_image, new_points = image_tokens, point_seq
             point_raw = self._point_raw(variables, point_tokens)
         return new_image, new_points, image_raw, point_raw
-
-
-class SplitPointForward(BranchParallelForward):
-    """BranchParallelForward whose point part also runs on both threads.
-
-    At paper size, batch 1, the point part (FPS + kNN, the two grouping stages, the point
-    encoder) was ~32 ms of a ~62 ms one-core forward and the image part beside it ~9, so
-    one thread worked alone for most of the frame. Here the caller starts with FPS + kNN of
-    both stages, the per-point MLPs and stage 0's first product while the worker runs the
-    image part; then each grouping stage's centres, and each point-encoder layer's tokens,
-    are split between the two threads (rows are independent given the stage's projected
-    points, or the layer's keys and values, which both threads compute). The same
-    functions as the module's eval mode (`point_embed.stage_rows`,
-    `transformer.encoder_layer_rows`): descriptors equal `make_forward`'s up to rounding.
-
-    share: the caller's fraction of the first stage's centres (it reaches that stage before
-    the worker finishes the image part); later splits are halves. The folded point weights
-    are computed once per `variables` object (the loop detector passes the same one).
-    """
-
-    def __init__(
-        self,
-        model,
-        share: float = 0.75,
-        tail_share: float = 0.6,
-        split_encoder: bool = True,
-        split_tail: bool = True,
-    ):
-        from lcpr_jax.models import fusion_stage, netvlad, transformer
-        from lcpr_jax.models import point_embed as pe
-
-        super().__init__(model)
-        self._share, self._tail_share = float(share), float(tail_share)
-        self._split_encoder, self._split_tail = bool(split_encoder), bool(split_tail)
-        stages = list(zip(model.num_centres, strict=True))
-        k, start = model.num_neighbours, model.fps_start_index
-        heads, ratio, depth = model.num_heads, model.mlp_ratio, model.depth
-        self._num_centres = tuple(model.num_centres)
-        self._depth = depth
-
-        def geometry(points):
-            out, xyz = [], points
-            for (num,) in stages:
-                cidx, centres, nbr = pe.stage_geometry(xyz, num, k, start)
-                out.append((cidx, centres, nbr))
-                xyz = centres
-            return out
-
-        def project(folded_stage, xyz, parts, mlp):
-            f = pe.point_features(xyz, mlp) if mlp is not None else jnp.concatenate(parts, 1)
-            return pe.stage_projection(xyz, f, folded_stage)
-
-        def rows(projected, nbr, cidx, folded_stage, lo, hi, centres=None, pos=None):
-            f = pe.stage_rows(projected, nbr[:, lo:hi], cidx[:, lo:hi], folded_stage)
-            return f if pos is None else pe.add_position(f, centres[:, lo:hi], pos)
-
-        def layer(params, parts, lo, hi, last):
-            x = jnp.concatenate(parts, axis=1)
-            out = transformer.encoder_layer_rows(params[f"layer{last[0]}"], x, lo, hi, heads, ratio)
-            return transformer.final_norm(params, out) if last[1] else out
-
-        def sequence(parts, centres):
-            tokens = jnp.concatenate(parts, axis=1)
-            order = pe.azimuth_order(centres)
-            return tokens, jnp.take_along_axis(tokens, order[..., None], axis=1)
-
-        self._fold = jax.jit(pe.folded_point_embed)
-        self._geometry = jax.jit(geometry)
-        self._project = jax.jit(project)
-        self._rows = jax.jit(rows, static_argnames=("lo", "hi"))
-        self._layer = jax.jit(layer, static_argnames=("lo", "hi", "last"))
-        self._sequence = jax.jit(sequence)
-        self._folded = None  # (variables, folded point weights)
-
-        vlad = (model.vlad_expansion, model.vlad_groups, model.vlad_clusters)
-        irffn = model.fusion_stage == "irffn"
-        branches, output_dim = tuple(model.branches), model.vlad_output_dim
-
-        def tail_rows(params, stats, image_seq, point_seq, lo, hi):
-            fused = jnp.concatenate([image_seq, point_seq], axis=1)
-            if irffn:
-                rows = fusion_stage.irffn_rows(params["fusion"], stats["fusion"], fused, lo, hi)
-            else:
-                rows = fused[:, lo:hi]
-            return netvlad.nextvlad_token_sums(
-                params["fusion_vlad"], stats["fusion_vlad"], rows, *vlad
-            )
-
-        def tail_finish(params, stats, sums, raw):
-            weighted = sums[0][0] + sums[1][0]
-            assigned = sums[0][1] + sums[1][1]
-            raw = dict(raw)
-            vp, vs = params["fusion_vlad"], stats["fusion_vlad"]
-            raw["fusion"] = netvlad.nextvlad_from_sums(vp, vs, weighted, assigned, output_dim)
-            return netvlad.l2_normalize(jnp.concatenate([raw[b] for b in branches], axis=-1))
-
-        self._tail_rows = jax.jit(tail_rows, static_argnames=("lo", "hi"))
-        self._tail_finish = jax.jit(tail_finish)
-
-    @staticmethod
-    def applies_to(model) -> bool:
-        """BranchParallelForward's models whose point part is LCPRNet's PointEmbed and
-        TransformerEncoder."""
-        fields = ("num_centres", "num_neighbours", "fps_start_index", "depth", "num_heads")
-        if not all(hasattr(model, f) for f in fields + ("vlad_groups", "fusion_stage")):
-            return False
-        return BranchParallelForward.applies_to(model) and model.fusion_stage in ("irffn", "concat")
-
-    def _point_weights(self, variables):
-        if self._folded is None or self._folded[0] is not variables:
-            pe_params = variables["params"]["point_embed"]
-            pe_stats = variables["batch_stats"]["point_embed"]
-            self._folded = (variables, self._fold(pe_params, pe_stats))
-        return self._folded[1]
-
-    def __call__(self, variables, images, points, **extra):
-        if extra:
-            raise ValueError(f"{type(self).__name__}: no extra inputs, got {sorted(extra)}")
-        folded = self._point_weights(variables)
-        encoder = variables["params"]["point_encoder"]
-        image = self._run(self._image, variables, images)
-        geometry = self._geometry(points)
-        xyz, parts, mlp = points, None, folded["mlp"]
-        for s, (cidx, centres, nbr) in enumerate(geometry):
-            stage = folded["stages"][s]
-            projected = self._project(stage, xyz, parts, mlp)
-            num = self._num_centres[s]
-            cut = max(1, min(num - 1, round(num * (self._share if s == 0 else 0.5))))
-            last = s == len(geometry) - 1
-            pos = (centres, folded["pos"]) if last else (None, None)
-            other = self._run(
-                lambda p=projected, n=nbr, c=cidx, st=stage, lo=cut, hi=num, q=pos: self._rows(
-                    p, n, c, st, lo=lo, hi=hi, centres=q[0], pos=q[1]
-                )
-            )
-            mine = self._rows(projected, nbr, cidx, stage, lo=0, hi=cut, centres=pos[0], pos=pos[1])
-            parts, xyz, mlp = (jax.block_until_ready(mine), other.result()), centres, None
-        tokens = parts[0].shape[1] + parts[1].shape[1]
-        cut = tokens // 2
-        for i in range(self._depth):
-            last = (i, i == self._depth - 1)
-            if not self._split_encoder:  # the caller alone (its intra-op threads only)
-                parts = (self._layer(encoder, parts, lo=0, hi=tokens, last=last),)
-                continue
-            other = self._run(
-                lambda x=parts, last=last: self._layer(encoder, x, lo=cut, hi=tokens, last=last)
-            )
-            mine = self._layer(encoder, parts, lo=0, hi=cut, last=last)
-            parts = (jax.block_until_ready(mine), other.result())
-        point_tokens, point_seq = self._sequence(parts, xyz)
-        new_image, new_points, image_raw, point_raw = self._interact(
-            variables, image, point_tokens, point_seq
-        )
-        # The fusion tail's token rows on both threads (the caller's interaction block is
-        # the shorter one, so it takes more rows), then the NeXtVLAD's rest on the caller.
-        if not self._split_tail:
-            return self._tail(variables, new_image, new_points, image_raw, point_raw)
-        params, stats = variables["params"], variables["batch_stats"]
-        total = new_image.shape[1] + new_points.shape[1]
-        cut = max(1, min(total - 1, round(total * self._tail_share)))
-        other = self._run(
-            lambda: self._tail_rows(params, stats, new_image, new_points, lo=cut, hi=total)
-        )
-        mine = self._tail_rows(params, stats, new_image, new_points, lo=0, hi=cut)
-        sums = (jax.block_until_ready(mine), other.result())
-        return self._tail_finish(params, stats, sums, {**image_raw, **point_raw})
 
 
 def _is_module(obj) -> bool:

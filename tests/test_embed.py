@@ -80,29 +80,3 @@ def test_branch_parallel_forward_equals_the_plain_forward(variant):
     np.testing.assert_allclose(parallel, plain, rtol=1e-6, atol=1e-6)
     with pytest.raises(ValueError, match="no extra inputs"):
         BranchParallelForward(model)(variables, images, points, range_images=images)
-
-
-# ~8 s (a dozen small compiles: the stage and encoder rows of each thread).
-def test_split_point_forward_equals_the_plain_forward():
-    from lcpr_jax.embed import SplitPointForward
-    from lcpr_jax.models import build_model
-    from tests.models.helpers import random_inputs, random_variables
-
-    config = get_config("tiny")
-    model = build_model(config.model)
-    assert SplitPointForward.applies_to(model)
-    assert not SplitPointForward.applies_to(build_model(get_config("tiny+concat").model))
-    images, points = random_inputs(config, 2, seed=1)
-    variables = random_variables(model, images[:1], points[:1], seed=1)
-    plain = np.asarray(make_forward(model)(variables, images, points))
-    split = SplitPointForward(model, share=0.6)
-    first = np.asarray(split(variables, images, points))
-    np.testing.assert_allclose(first, plain, rtol=1e-6, atol=1e-6)
-    # The folded point weights are cached per variables object: new variables, new weights.
-    other = random_variables(model, images[:1], points[:1], seed=2)
-    np.testing.assert_allclose(
-        np.asarray(split(other, images, points)),
-        np.asarray(make_forward(model)(other, images, points)),
-        rtol=1e-6,
-        atol=1e-6,
-    )

@@ -16,14 +16,8 @@ def bn_affine(bn: nn.BatchNorm) -> tuple[jax.Array, jax.Array]:
     """(a, b) of an eval-mode BatchNorm `bn` (bound; its variables are read, it is not
     called): `bn(x)` equals `x * a + b` up to rounding."""
     v = bn.variables
-    return affine_of(v["params"], v["batch_stats"], bn.epsilon)
-
-
-def affine_of(params, stats, epsilon: float = 1e-5) -> tuple[jax.Array, jax.Array]:
-    """`bn_affine` from an eval-mode BatchNorm's variables: `params` {scale, bias} and
-    `stats` {mean, var} (flax's default epsilon)."""
-    a = lax.rsqrt(stats["var"] + epsilon) * params["scale"]
-    return a, params["bias"] - stats["mean"] * a
+    a = lax.rsqrt(v["batch_stats"]["var"] + bn.epsilon) * v["params"]["scale"]
+    return a, v["params"]["bias"] - v["batch_stats"]["mean"] * a
 
 
 def fold_batch_norm(kernel: jax.Array, bn: nn.BatchNorm) -> tuple[jax.Array, jax.Array]:
@@ -50,4 +44,4 @@ def small_matmul(x: jax.Array, kernel: jax.Array) -> jax.Array:
     return out
 
 
-__all__ = ["affine_of", "bn_affine", "fold_affine_before", "fold_batch_norm", "small_matmul"]
+__all__ = ["bn_affine", "fold_affine_before", "fold_batch_norm", "small_matmul"]

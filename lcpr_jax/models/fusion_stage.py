@@ -4,7 +4,7 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
-from lcpr_jax.models.batch_norm import affine_of, bn_affine, fold_affine_before
+from lcpr_jax.models.batch_norm import bn_affine, fold_affine_before
 from lcpr_jax.models.dense import Dense
 from lcpr_jax.models.init import layer_init
 
@@ -80,26 +80,3 @@ class IRFFN(nn.Module):
             a3, b3 = bn_affine(bn3)
             return x + (h @ (w * a3) + (offset * a3 + b3))
         return x + bn3(fc2(bn2(h)))
-
-
-def irffn_rows(params, stats, x: jax.Array, lo: int, hi: int, kernel_size: int = 3):
-    """Rows `[lo, hi)` of `IRFFN(...)(x)` in eval mode (`params`, `stats`: its variables),
-    for embed.SplitPointForward: the same modules on those rows and, for the depthwise
-    conv, their neighbours (zero padding at the sequence's ends, as the module pads)."""
-    t = x.shape[1]
-    pad = kernel_size // 2
-    a, b = max(lo - pad, 0), min(hi + kernel_size - 1 - pad, t)
-    hidden = params["fc1"]["kernel"].shape[-1]
-    h = nn.gelu(nn.Dense(hidden).apply({"params": params["fc1"]}, x[:, a:b]), approximate=False)
-    h = nn.BatchNorm(use_running_average=True).apply(
-        {"params": params["bn1"], "batch_stats": stats["bn1"]}, h
-    )
-    conv = params["dwconv"]
-    padded = jnp.pad(h, ((0, 0), (a - (lo - pad), hi + kernel_size - 1 - pad - b), (0, 0)))
-    n = hi - lo
-    kernel = conv["kernel"]
-    out = conv["bias"] + sum(padded[:, i : i + n] * kernel[i, 0] for i in range(kernel_size))
-    h = nn.gelu(h[:, lo - a : lo - a + n] + out, approximate=False)
-    w, offset = fold_affine_before(*affine_of(params["bn2"], stats["bn2"]), params["fc2"]["kernel"])
-    a3, b3 = affine_of(params["bn3"], stats["bn3"])
-    return x[:, lo:hi] + (h @ (w * a3) + (offset * a3 + b3))

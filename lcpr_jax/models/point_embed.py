@@ -7,7 +7,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from lcpr_jax.models.batch_norm import affine_of, fold_batch_norm, small_matmul
+from lcpr_jax.models.batch_norm import fold_batch_norm, small_matmul
 from lcpr_jax.models.dense import Dense
 from lcpr_jax.models.init import layer_init
 from lcpr_jax.ops import farthest_point_sample, gather_points, knn_indices
@@ -94,8 +94,7 @@ def stage_rows(projected, nbr_idx, centre_idx, folded):
 
     projected: the stage input times the first folded kernel, `[B, N, dims[0]]`; folded:
     the (kernel, offset) pairs of the stage's BatchNorm-folded Dense layers. Each centre's
-    row depends only on its own neighbourhood, so rows may be computed apart
-    (`embed.SplitPointForward` runs halves on two threads).
+    row depends only on its own neighbourhood.
     """
     h = gather_points(projected, nbr_idx) - gather_points(projected, centre_idx)[:, :, None, :]
     for i in range(1, len(folded)):
@@ -209,36 +208,7 @@ def azimuth_order(centres: jax.Array) -> jax.Array:
     return jnp.argsort(angle, axis=1, stable=True).astype(jnp.int32)
 
 
-# PointEmbed's eval-mode pieces as functions of its variables, for embed.SplitPointForward,
-# which runs the row-independent ones on two threads. They run the same operations as
-# PointEmbed's eval-mode __call__ (same folding, same products), so the results agree.
-def folded_point_embed(params, stats, epsilon: float = 1e-5) -> dict:
-    """PointEmbed's eval-mode weights from its variables (`params` and `stats`: the
-    "point_embed" entries of a model's params and batch_stats): "mlp", the per-point
-    layers' (kernel, offset) pairs with each BatchNorm folded in; "stages", the same per
-    SampleAndGroup stage; "pos", the position Dense's (kernel, bias)."""
-
-    def fold(p, s, dense: str, bn: str):
-        a, b = affine_of(p[bn], s[bn], epsilon)
-        return p[dense]["kernel"] * a, b
-
-    def count(p, prefix):
-        n = 0
-        while f"{prefix}{n}" in p:
-            n += 1
-        return n
-
-    mlp = [fold(params, stats, f"mlp{i}", f"bn{i}") for i in range(count(params, "mlp"))]
-    stages = [
-        [
-            fold(params[f"stage{s}"], stats[f"stage{s}"], f"fc{i}", f"bn{i}")
-            for i in range(count(params[f"stage{s}"], "fc"))
-        ]
-        for s in range(count(params, "stage"))
-    ]
-    return {"mlp": mlp, "stages": stages, "pos": (params["pos"]["kernel"], params["pos"]["bias"])}
-
-
+# PointEmbed's eval-mode pieces (BatchNorm folded), as functions of the folded weights.
 def point_features(points, mlp):
     """The per-point MLPs (eval, folded `mlp` pairs): `[B, N, 3]` -> `[B, N, mlp_dims[-1]]`."""
     f = points
@@ -246,18 +216,6 @@ def point_features(points, mlp):
         f = small_matmul(f, kernel) if f.shape[-1] <= 4 else rows_matmul(f, kernel)
         f = nn.relu(f + offset)
     return f
-
-
-def stage_geometry(xyz, num_centres: int, num_neighbours: int, start_index: int = 0):
-    """One stage's (centre indices `[B, S]`, centres `[B, S, 3]`, neighbours `[B, S, k]`)."""
-    centre_idx = farthest_point_sample(xyz, num_centres, start_index)
-    centres = gather_points(xyz, centre_idx)
-    return centre_idx, centres, knn_indices(centres, xyz, num_neighbours)
-
-
-def stage_projection(xyz, features, folded):
-    """A stage's input `[f; p]` times its first folded kernel: `[B, N, dims[0]]`."""
-    return rows_matmul(jnp.concatenate([features, xyz], axis=-1), folded[0][0])
 
 
 def add_position(features, centres, pos):

@@ -111,41 +111,4 @@ class TransformerEncoder(nn.Module):
         return nn.LayerNorm(LN_EPS, name="ln_out")(x)
 
 
-def encoder_layer_rows(params, x: jax.Array, lo: int, hi: int, num_heads: int, mlp_ratio: int):
-    """Rows `[lo, hi)` of `EncoderLayer(...).apply({"params": params}, x)` in eval mode.
-
-    The same modules on those rows: the keys and values come from every token, queries,
-    attention, residuals and the MLP from the rows alone (each token's output depends on
-    the others only through the keys and values), so two threads can each take some rows
-    (`embed.SplitPointForward`).
-    """
-    dim = x.shape[-1]
-    ln = nn.LayerNorm(LN_EPS)
-    h = ln.apply({"params": params["ln1"]}, x)
-    attn = params["attn"]
-    q = nn.Dense(dim).apply({"params": attn["query"]}, h[:, lo:hi])
-    k = nn.Dense(dim, use_bias=False).apply({"params": attn["key"]}, h)
-    v = nn.Dense(dim).apply({"params": attn["value"]}, h)
-    heads = [split_heads(t, num_heads) for t in (q, k, v)]
-    rows = x[:, lo:hi] + nn.Dense(dim).apply({"params": attn["out"]}, attend(*heads))
-    mlp = Mlp(dim, mlp_ratio * dim).apply(
-        {"params": params["mlp"]}, ln.apply({"params": params["ln2"]}, rows)
-    )
-    return rows + mlp
-
-
-def final_norm(params, x: jax.Array) -> jax.Array:
-    """TransformerEncoder's last LayerNorm (`params`: the encoder's params) on any rows."""
-    return nn.LayerNorm(LN_EPS).apply({"params": params["ln_out"]}, x)
-
-
-__all__ = [
-    "EncoderLayer",
-    "encoder_layer_rows",
-    "final_norm",
-    "Mlp",
-    "SelfAttention",
-    "TransformerEncoder",
-    "attend",
-    "split_heads",
-]
+__all__ = ["EncoderLayer", "Mlp", "SelfAttention", "TransformerEncoder", "attend", "split_heads"]
