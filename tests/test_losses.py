@@ -30,17 +30,22 @@ def np_lazy(x, m):
     return h.mean(), (h > 0).mean()
 
 
-def np_batch_hard(x, m):
+def _np_batch_hard_distances(x):
+    """(d to its tuple partner, d to its nearest negative) of each batch-hard anchor."""
     b, t, _ = x.shape
-    hinges = []
+    pairs = []
     for i in range(b):
         for a, partner in ((0, 1), (1, 0)):
             anchor = x[i, a]
             negs = [x[i, k] for k in range(2, t)]
             negs += [x[j, k] for j in range(b) if j != i for k in range(t)]
             d_neg = min(_np_dist(anchor, n) for n in negs)
-            hinges.append(max(m + _np_dist(anchor, x[i, partner]) - d_neg, 0.0))
-    h = np.array(hinges)
+            pairs.append((_np_dist(anchor, x[i, partner]), d_neg))
+    return pairs
+
+
+def np_batch_hard(x, m):
+    h = np.array([max(m + d_pos - d_neg, 0.0) for d_pos, d_neg in _np_batch_hard_distances(x)])
     return h.mean(), (h > 0).mean()
 
 
@@ -160,19 +165,9 @@ def test_tuple_distances():
 
 def np_batch_hard_global(x, m, g):
     """np_batch_hard plus each anchor's positive against the batch's closest negative pair."""
-    b, t, _ = x.shape
-    triplet, pairs = [], []
-    for i in range(b):
-        for a, partner in ((0, 1), (1, 0)):
-            anchor = x[i, a]
-            negs = [x[i, k] for k in range(2, t)]
-            negs += [x[j, k] for j in range(b) if j != i for k in range(t)]
-            d_neg = min(_np_dist(anchor, n) for n in negs)
-            d_pos = _np_dist(anchor, x[i, partner])
-            triplet.append(max(m + d_pos - d_neg, 0.0))
-            pairs.append((d_pos, d_neg))
-    closest = min(d for _, d in pairs)
-    return np.mean(triplet) + np.mean([max(g + d - closest, 0.0) for d, _ in pairs])
+    pairs = _np_batch_hard_distances(x)
+    closest = min(d_neg for _, d_neg in pairs)
+    return np_batch_hard(x, m)[0] + np.mean([max(g + d - closest, 0.0) for d, _ in pairs])
 
 
 def test_batch_hard_global_margin_adds_the_batch_wide_term():
