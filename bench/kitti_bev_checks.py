@@ -26,6 +26,13 @@ python bench/kitti_bev_checks.py checkpoints --workdir runs/kb_pnv [--sequences 
     range images included), beside its validation max F1 from metrics.jsonl, and the
     Spearman rank correlation of validation against each sequence's max F1.
     Writes OUT/checkpoints_check.json (default WORKDIR/checkpoints_check.json).
+python bench/kitti_bev_checks.py mistakes --workdir runs/kb_long_vlad256 --checkpoint 2500
+    Where the loop protocol's max F1 is lost on a sequence (default 06): how the revisits
+    lie (direction of travel against, and distance to, the nearest frame min_gap older),
+    how many revisit queries find a true match first (Recall@1 as a count), and the false positives
+    accepted at the max-F1 threshold by their distance from the query (within 50 m: places
+    the recipe's d_neg = 50 m never contrasts). `--checkpoint`: best, latest or a step.
+    Writes OUT/mistakes.json (default WORKDIR/mistakes.json).
 """
 
 from __future__ import annotations
@@ -216,6 +223,85 @@ def checkpoints(args) -> None:
     print(f"wrote {out}")
 
 
+def _headings(positions: np.ndarray) -> np.ndarray:
+    """Direction of travel (radians) at each of `[N, 2]` positions in time order (the cache
+    keeps no orientations; a car drives where it points)."""
+    step = np.gradient(positions, axis=0)
+    return np.arctan2(step[:, 1], step[:, 0])
+
+
+def mistakes(args) -> None:
+    from absl import logging
+
+    from lcpr_jax.data.pipeline import ensure_caches
+    from lcpr_jax.embed import embed_sequence
+    from lcpr_jax.evaluation.run import _network_forward
+    from lcpr_jax.models import build_model
+    from lcpr_jax.retrieval import metrics
+    from lcpr_jax.retrieval.search import loop_top_k
+    from lcpr_jax.runs.checkpoints import LATEST_DIR, load_variables
+    from lcpr_jax.runs.config_store import read_config
+
+    logging.set_verbosity(logging.ERROR)  # Orbax notes on every restore
+    workdir = Path(args.workdir)
+    config = read_config(workdir)
+    e = config.eval
+    d_pos, min_gap = float(e.d_pos), int(e.min_gap)
+    (cache,) = ensure_caches(config.data, [args.sequence])
+    step = args.checkpoint
+    path = workdir / LATEST_DIR / step if step.isdigit() else None
+    _, variables = load_variables(workdir, str(path) if path else step)
+    model = build_model(config.model)
+    desc = embed_sequence(
+        None,
+        variables,
+        cache,
+        config.data,
+        int(e.batch_size),
+        False,
+        forward=_network_forward(model, False),
+    )["full"]
+    pos = np.asarray(cache.positions)[:, :2]
+    neighbours = loop_top_k(desc, 1, min_gap)
+    result = metrics.loop_closure_pr(desc, pos, d_pos, min_gap)
+    revisit = metrics.loop_revisits(pos, d_pos, min_gap)
+    # Each revisit's nearest older frame: how far, and how differently headed.
+    yaw = _headings(pos)
+    gaps, turns = [], []
+    for q in np.flatnonzero(revisit):
+        dist = np.linalg.norm(pos[: q - min_gap + 1] - pos[q], axis=1)
+        j = int(np.argmin(dist))
+        gaps.append(float(dist[j]))
+        turns.append(float(np.degrees(abs(np.angle(np.exp(1j * (yaw[q] - yaw[j])))))))
+    valid = neighbours.db_sizes > 0
+    match = neighbours.indices[:, 0]
+    apart = np.where(valid, np.linalg.norm(pos[np.maximum(match, 0)] - pos, axis=1), np.inf)
+    accepted = valid & (neighbours.distances[:, 0] <= result.threshold_at_max_f1)
+    false_pos = accepted & (apart > d_pos)
+    out = {
+        "sequence": args.sequence,
+        "checkpoint": step,
+        "max_f1": round(result.max_f1, 3),
+        "queries": int(valid.sum()),
+        "revisits": int(revisit.sum()),
+        "revisit_gap_m_p50_p90": [round(float(v), 2) for v in np.percentile(gaps, [50, 90])],
+        "revisits_within_30_deg": int(np.sum(np.array(turns) < 30)),
+        "revisits_matched_first": int(np.sum(revisit & valid & (apart <= d_pos))),
+        "accepted": int(accepted.sum()),
+        "false_positives_m": sorted(round(float(v), 1) for v in apart[false_pos]),
+    }
+    near = sum(v <= 50 for v in out["false_positives_m"])
+    print(json.dumps(out))
+    print(
+        f"{args.sequence}: max F1 {out['max_f1']}; {out['revisits_matched_first']} of "
+        f"{out['revisits']} revisits matched first; {len(out['false_positives_m'])} false "
+        f"positives at the max-F1 threshold, {near} of them within 50 m of the query"
+    )
+    file = Path(args.out or workdir / "mistakes.json")
+    file.write_text(json.dumps(out, indent=1))
+    print(f"wrote {file}")
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
@@ -237,8 +323,15 @@ def main(argv=None):
     c.add_argument("--workdir", required=True)
     c.add_argument("--sequences", nargs="+", default=["06"])
     c.add_argument("--out", default="")
+    m = sub.add_parser("mistakes")
+    m.add_argument("--workdir", required=True)
+    m.add_argument("--sequence", default="06")
+    m.add_argument("--checkpoint", default="latest", help="best, latest or a step folder")
+    m.add_argument("--out", default="")
     args = p.parse_args(argv)
-    {"point-branch": point_branch, "bn": bn, "checkpoints": checkpoints}[args.command](args)
+    commands = {"point-branch": point_branch, "bn": bn, "checkpoints": checkpoints}
+    commands["mistakes"] = mistakes
+    commands[args.command](args)
 
 
 if __name__ == "__main__":
