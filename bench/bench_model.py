@@ -4,11 +4,18 @@
 
 Cases: the eval-mode forward at batch 1 and 16 and one training step (forward, backward and an
 Adam update) at batch 16. The frameworks alternate round by round in one process and each row
-reports its median. Like with like: the headline ratios `jax_over_torch_*` divide by PyTorch
-with the FPS / kNN indices cached (a PyTorch pipeline calls compiled sampling kernels, not the
-reference's Python FPS loop; that loop's row is kept as `torch_loop_fps`, and JAX's own FPS +
-kNN time is a row of its own), and by `torch.compile` of the cached-ops network where
-`--torch_compile` is given and it compiles. The fp32 matmul peak (4096x1024x1024) of each
+reports its median. Rows: `jax` runs its own FPS + kNN inside the compiled forward or step;
+`jax cached` is the same network compiled with the FPS / kNN indices computed once for the
+bench's inputs (`CachedJaxPointOps`: constants in the executable; its loss, gradients and
+descriptors are checked against `jax`'s and the differences printed and put in the JSON as
+`jax_cached_*_diff_*`); `torch` is the PyTorch reference with its indices cached the same way
+(`CachedPointOps`: a PyTorch pipeline would call compiled sampling kernels, not the
+reference's Python FPS loop, whose row is kept as `torch_loop_fps`); `jax FPS+kNN` times JAX's
+index work alone. Like with like, the headline ratios `jax_over_torch_*` divide `torch` by
+`jax cached` (the same sampling work: none); `jax_sampling_over_torch_*` divide `torch` by
+`jax` (the stricter ratio: JAX also samples), `jax_over_torch_loop_fps_*` `torch_loop_fps` by
+`jax` (both sample), and `jax_over_torch_compile_*` `torch.compile` of the cached-ops network
+by `jax cached` where `--torch_compile` is given and it compiles. The fp32 matmul peak (4096x1024x1024) of each
 framework is measured in the same run, before and after the cases; every row gives GFLOP/s
 (XLA's FLOP count of the JAX computation, used for both frameworks), its fraction of that
 peak, and the peak resident memory (RSS) of the process while the case ran.
@@ -108,7 +115,7 @@ sys.path.insert(0, str(ROOT))
 
 from bench.malloc_check import malloc_in_use  # noqa: E402
 from lcpr_jax.config_file import load_config  # noqa: E402
-from lcpr_jax.models import build_model  # noqa: E402
+from lcpr_jax.models import build_model, point_embed  # noqa: E402
 from lcpr_jax.models.summary import flops_of  # noqa: E402
 from lcpr_jax.ops import farthest_point_sample, gather_points, knn_indices  # noqa: E402
 from tests.models.helpers import random_inputs, random_variables  # noqa: E402
@@ -168,6 +175,48 @@ class CachedPointOps:
 
     def __exit__(self, *exc):
         lcpr_torch.farthest_point_sample, lcpr_torch.knn = self.saved
+
+
+class CachedJaxPointOps:
+    """The JAX model's FPS and kNN swapped, while tracing, for indices computed once.
+
+    The same sampling work as `CachedPointOps` gives the PyTorch rows: before the `jax
+    cached` rows are compiled, the FPS / kNN names that `lcpr_jax.models.point_embed` calls
+    are replaced (as `lcpr_jax.export.substitute` does) by lookups of the indices that the
+    real `lcpr_jax.ops` functions gave for the bench's inputs, so in the compiled step or
+    forward they are constants. Looked up by the call's shapes; a call the cache does not
+    hold raises, so a cached row never runs other inputs' indices.
+    """
+
+    def __init__(self, points, m):
+        self.cache = {}
+        xyz = points
+        for num in m.num_centres:
+            centre_idx = farthest_point_sample(xyz, num, m.fps_start_index)
+            centres = gather_points(xyz, centre_idx)
+            nbr_idx = knn_indices(centres, xyz, m.num_neighbours)
+            self.cache[("fps", xyz.shape, num, m.fps_start_index)] = np.asarray(centre_idx)
+            self.cache[("knn", centres.shape, xyz.shape, m.num_neighbours)] = np.asarray(nbr_idx)
+            xyz = centres
+        self.saved = None
+
+    def _lookup(self, key):
+        if key not in self.cache:
+            raise KeyError(f"CachedJaxPointOps holds no indices for the call {key}")
+        return jnp.asarray(self.cache[key])
+
+    def __enter__(self):
+        self.saved = (point_embed.farthest_point_sample, point_embed.knn_indices)
+        point_embed.farthest_point_sample = lambda xyz, num, start=0: self._lookup(
+            ("fps", xyz.shape, num, start)
+        )
+        point_embed.knn_indices = lambda queries, xyz, k: self._lookup(
+            ("knn", queries.shape, xyz.shape, k)
+        )
+        return self
+
+    def __exit__(self, *exc):
+        point_embed.farthest_point_sample, point_embed.knn_indices = self.saved
 
 
 class PeakRss:
@@ -271,6 +320,8 @@ def forward_case(model, variables, ref, images, points, b, args, cfg):
     img, pts = images[:b], points[:b]
     compiled = jax.jit(model.apply).lower(variables, img, pts).compile()
     gflop = flops_of(compiled) / 1e9
+    with CachedJaxPointOps(pts, cfg.model):
+        compiled_cached = jax.jit(model.apply).lower(variables, img, pts).compile()
     t_img, t_pts = t(img), t(pts)
 
     def torch_fwd(net):
@@ -280,6 +331,7 @@ def forward_case(model, variables, ref, images, points, b, args, cfg):
     ops = jax.jit(lambda p: point_ops(p, cfg.model))
     fns = {
         "jax": lambda: compiled(variables, img, pts).block_until_ready(),
+        "jax cached": lambda: compiled_cached(variables, img, pts).block_until_ready(),
         "jax FPS+kNN": lambda: jax.block_until_ready(ops(pts)),
         "torch_loop_fps": lambda: torch_fwd(ref),
     }
@@ -294,7 +346,8 @@ def forward_case(model, variables, ref, images, points, b, args, cfg):
             fns["torch_compile"] = in_cache(cached, lambda: torch_fwd(comp))
     for fn in fns.values():
         fn()
-    return run_case(fns, args.rounds), gflop
+    diff = np.abs(np.asarray(compiled(variables, img, pts)) - compiled_cached(variables, img, pts))
+    return run_case(fns, args.rounds), gflop, {"desc_diff": float(diff.max())}
 
 
 def train_case(model, variables, cfg, images, points, b, args):
@@ -321,8 +374,15 @@ def train_case(model, variables, cfg, images, points, b, args):
     opt_state = tx.init(params)
     compiled = jax.jit(step).lower(params, opt_state, stats).compile()
     gflop = flops_of(compiled) / 1e9
+    with CachedJaxPointOps(pts, cfg.model):
+        compiled_cached = jax.jit(step).lower(params, opt_state, stats).compile()
+    state = (params, opt_state, stats)
+    parity = step_parity(compiled(*state), compiled_cached(*state))
     # The same state every call: each step times the same work.
     jax_step = lambda: jax.block_until_ready(compiled(params, opt_state, stats))  # noqa: E731
+    jax_cached_step = lambda: jax.block_until_ready(  # noqa: E731
+        compiled_cached(params, opt_state, stats)
+    )
 
     t_img, t_pts = t(img), t(pts)
 
@@ -345,6 +405,7 @@ def train_case(model, variables, cfg, images, points, b, args):
 
     fns = {
         "jax": jax_step,
+        "jax cached": jax_cached_step,
         "torch": in_cache(cached, torch_run),
         "torch_loop_fps": torch_stepper(ref_loop),
     }
@@ -363,7 +424,24 @@ def train_case(model, variables, cfg, images, points, b, args):
                 print(f"torch.compile failed for train b{b}: {type(exc).__name__}: {exc}"[:300])
     for fn in fns.values():
         fn()
-    return run_case(fns, args.rounds), gflop
+    return run_case(fns, args.rounds), gflop, parity
+
+
+def step_parity(out, out_cached) -> dict:
+    """How far the `jax cached` step's loss and gradient are from the `jax` step's.
+
+    The gradient is Adam's first moment after the step (0.1 g, `mu`), flattened; its largest
+    difference is relative to its largest entry (as in `bench/compare_forward.py --train`).
+    """
+
+    def grad(out):
+        return np.concatenate([np.ravel(g) for g in jax.tree.leaves(out[1][0].mu)])
+
+    g, g_cached = grad(out), grad(out_cached)
+    return {
+        "loss_diff": float(abs(out[3] - out_cached[3])),
+        "grad_rel_diff": float(np.abs(g - g_cached).max() / np.abs(g).max()),
+    }
 
 
 def main():
@@ -392,14 +470,14 @@ def main():
     ref = torch_net(cfg.model, variables).eval()
     peaks_before = matmul_peaks()
 
-    cases = []  # (case, {framework: (seconds, rss)}, frames, GFLOP a call)
+    cases = []  # (case, {framework: (seconds, rss)}, frames, GFLOP a call, parity)
     for b in batches:
-        rows, gflop = forward_case(model, variables, ref, images, points, b, args, cfg)
-        cases.append((f"forward b{b}", rows, b, gflop))
+        rows, gflop, parity = forward_case(model, variables, ref, images, points, b, args, cfg)
+        cases.append((f"forward b{b}", rows, b, gflop, parity))
     b = args.train_batch
     if b > 0:
-        rows, gflop = train_case(model, variables, cfg, images, points, b, args)
-        cases.append((f"train b{b}", rows, b, gflop))
+        rows, gflop, parity = train_case(model, variables, cfg, images, points, b, args)
+        cases.append((f"train b{b}", rows, b, gflop, parity))
     peaks_after = matmul_peaks()
     peak = {name: statistics.mean([peaks_before[name], peaks_after[name]]) for name in peaks_before}
 
@@ -422,7 +500,7 @@ def main():
     )
     head = f"{'case':<14}{'framework':<16}{'seconds':>9}{'frames/s':>10}{'GFLOP/s':>9}"
     print(head + f"{'of peak':>9}{'RSS MiB':>9}")
-    for case, rows, frames, gflop in cases:
+    for case, rows, frames, gflop, parity in cases:
         key = case.replace(" ", "_")
         for name, (sec, rss) in rows.items():
             own_peak = peak["torch" if name.startswith("torch") else "jax"]
@@ -437,16 +515,29 @@ def main():
                 result[f"{tag}_peak_fraction_{key}"] = round(gfs / own_peak, 3)
             result[f"{tag}_rss_mib_{key}"] = round(rss)
         result[f"gflop_per_frame_{key}"] = round(gflop / frames, 3)
-        for other in ("torch", "torch_compile", "torch_loop_fps"):
+        # Like with like: `torch` and `torch_compile` run cached indices, as `jax cached`
+        # does; `torch_loop_fps` samples itself, as `jax` does. `jax_sampling_over_*` is the
+        # stricter ratio: JAX with its own FPS + kNN against PyTorch without any.
+        for other, mine in (("torch", "jax cached"), ("torch_compile", "jax cached")):
             if other in rows:
-                ratio = rows[other][0] / rows["jax"][0]
-                suffix = "" if other == "torch" else other.removeprefix("torch")
-                result[f"jax_over_torch{suffix}_{key}"] = round(ratio, 2)
+                suffix = other.removeprefix("torch")
+                result[f"jax_over_torch{suffix}_{key}"] = round(rows[other][0] / rows[mine][0], 2)
+                result[f"jax_sampling_over_torch{suffix}_{key}"] = round(
+                    rows[other][0] / rows["jax"][0], 2
+                )
+        if "torch_loop_fps" in rows:
+            ratio = rows["torch_loop_fps"][0] / rows["jax"][0]
+            result[f"jax_over_torch_loop_fps_{key}"] = round(ratio, 2)
+        for what, value in parity.items():
+            result[f"jax_cached_{what}_{key}"] = float(f"{value:.2e}")
+        diffs = ", ".join(f"{k} {v:.2e}" for k, v in parity.items())
+        print(f"{case:<14}jax cached vs jax: {diffs}")
     print(
         "GFLOP/s: XLA's FLOP count of the JAX computation for both frameworks; 'of peak' "
-        "divides by that framework's matmul peak; 'torch' rows use cached FPS / kNN indices "
-        "('torch_loop_fps': the reference's Python FPS loop); RSS: the process's peak while "
-        "the case ran (it includes everything loaded before)."
+        "divides by that framework's matmul peak; 'torch' and 'jax cached' rows use cached FPS "
+        "/ kNN indices, 'jax' runs its own ('torch_loop_fps': the reference's Python FPS "
+        "loop); jax_over_torch_*: torch / jax cached, jax_sampling_over_torch_*: torch / jax; "
+        "RSS: the process's peak while the case ran (it includes everything loaded before)."
     )
     print(json.dumps(result))
 
