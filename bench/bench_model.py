@@ -15,8 +15,9 @@ index work alone. Like with like, the headline ratios `jax_over_torch_*` divide 
 `jax cached` (the same sampling work: none); `jax_sampling_over_torch_*` divide `torch` by
 `jax` (the stricter ratio: JAX also samples), `jax_over_torch_loop_fps_*` `torch_loop_fps` by
 `jax` (both sample), and `jax_over_torch_compile_*` `torch.compile` of the cached-ops network
-by `jax cached` where `--torch_compile` is given and it compiles. The fp32 matmul peak (4096x1024x1024) of each
-framework is measured in the same run, before and after the cases; every row gives GFLOP/s
+by `jax cached` where `--torch_compile` is given and it compiles. The fp32 matmul peak
+(4096x1024x1024) of each framework is measured in the same run, before and after the cases;
+every row gives GFLOP/s
 (XLA's FLOP count of the JAX computation, used for both frameworks), its fraction of that
 peak, and the peak resident memory (RSS) of the process while the case ran.
 
