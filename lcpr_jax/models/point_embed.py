@@ -7,7 +7,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from lcpr_jax.models.batch_norm import fold_batch_norm, small_matmul
+from lcpr_jax.models.batch_norm import batch_norm_relu_max, fold_batch_norm, small_matmul
 from lcpr_jax.models.dense import Dense
 from lcpr_jax.models.init import layer_init
 from lcpr_jax.ops import farthest_point_sample, gather_points, knn_indices
@@ -51,8 +51,12 @@ class SampleAndGroup(nn.Module):
             )
             for i, dim in enumerate(self.dims)
         ]
+        # Train mode, one device: the last BatchNorm + ReLU + max over k as one custom-VJP
+        # function (`GroupMaxBatchNorm`, the same variables as nn.BatchNorm's).
+        fused_tail = train and self.axis_name is None and not self.is_initializing()
+        last = len(self.dims) - 1
         bns = [
-            nn.BatchNorm(
+            (GroupMaxBatchNorm if fused_tail and i == last else nn.BatchNorm)(
                 use_running_average=not train,
                 momentum=self.bn_momentum,
                 axis_name=self.axis_name,
@@ -67,8 +71,37 @@ class SampleAndGroup(nn.Module):
         for i, (dense, bn) in enumerate(zip(denses, bns, strict=True)):
             if i > 0:
                 h = dense(h)
+            if fused_tail and i == last:
+                return centres, bn(h)
             h = nn.relu(bn(h))
         return centres, jnp.max(h, axis=2)
+
+
+class GroupMaxBatchNorm(nn.Module):
+    """Train-mode `max_k relu(nn.BatchNorm(x))` over the neighbours of `[B, S, k, C]`:
+    `models.batch_norm.batch_norm_relu_max` with nn.BatchNorm's variables (params scale,
+    bias; batch_stats mean, var) and running-average update, for one device (no
+    axis_name). Same forward as the plain modules, gradients equal up to rounding."""
+
+    use_running_average: bool = False
+    momentum: float = 0.9
+    epsilon: float = 1e-5
+    axis_name: str | None = None
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        if self.use_running_average or self.axis_name is not None:
+            raise ValueError("GroupMaxBatchNorm: train mode on one device only")
+        c = x.shape[-1]
+        scale = self.param("scale", nn.initializers.ones, (c,), jnp.float32)
+        bias = self.param("bias", nn.initializers.zeros, (c,), jnp.float32)
+        ra_mean = self.variable("batch_stats", "mean", lambda: jnp.zeros((c,), jnp.float32))
+        ra_var = self.variable("batch_stats", "var", lambda: jnp.ones((c,), jnp.float32))
+        out, mean, var = batch_norm_relu_max(x, scale, bias, self.epsilon)
+        if not self.is_initializing():
+            ra_mean.value = self.momentum * ra_mean.value + (1 - self.momentum) * mean
+            ra_var.value = self.momentum * ra_var.value + (1 - self.momentum) * var
+        return out
 
 
 def _folded_eval(inputs, nbr_idx, centre_idx, denses, bns):
