@@ -52,6 +52,18 @@ Profile of the JAX training step (paper size, batch 16, jax 0.10.2 on the 2-core
   grouping stages' `[B, S, k, C]` arrays), copies 6 %, reductions 6 %, gathers and
   scatters 5 %. Taking the max over k before the stages' last BatchNorm + ReLU in train
   mode (exact) changed the step's CPU time by < 1 %: not kept.
+- Branch speed5 (issue 18): each grouping stage's last BatchNorm + ReLU + max over k in
+  train mode is one custom-VJP function (`lcpr_jax.models.batch_norm.batch_norm_relu_max`):
+  the forward is bit-identical, the backward's BatchNorm sums run over `[B, S, C]` and the
+  neighbourhood work is two passes (the ties' count, dx). value_and_grad of the tail alone
+  261 -> 135 ms CPU (stage 0) and 250 -> 127 (stage 1); the whole step's min CPU time
+  4335 -> 4134 and 4664 -> 4325 ms (-5 to -7 %) side by side at load 2.7-3.5, gradients
+  within 9.8e-7. The `jax
+  cached` row (no FPS / kNN work, like the `torch` row) was within noise of `jax` in the
+  training step (3.37 / 3.35 s, shared) and 10 % faster at forward b1. XLA's oneDNN products
+  (`--xla_cpu_use_onednn --xla_cpu_experimental_onednn_fusion_type=dot`) reach PyTorch's
+  matmul peak (302-309 GFLOP/s against YNNPACK's 266) but abort on products with a fused
+  element-wise producer, and `individual_dot` did not speed the step up: no flag is set.
 - Measured here with the machine shared (load 14-16), one run: training step b16 JAX 0.59
   frames/s, PyTorch with cached indices 0.37 (1.60x), 0.36 of JAX's matmul peak in the run;
   forward b16 2.33x, b1 10x (PyTorch's two threads lose most under load: take idle figures
