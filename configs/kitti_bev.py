@@ -38,12 +38,15 @@ them, and link them beside 05-train (data.root must hold every training sequence
 (about 10 s a town of 300 frames on 2 busy cores). Each town is mined for tuples on its own
 (data.shared_world_frame is off), so no town's places pair with 05's.
 
-Target run (issue 17): at most 60 CPU-minutes of training. The best so far (0.80 max F1 on
-06 at its last checkpoint, against Scan Context's 0.95; 32.6 CPU-minutes on 2 cores):
+Target run (issue 17): at most 60 CPU-minutes of training. The best so far (0.89 max F1 on
+06 at its last checkpoint, step 3900, against Scan Context's 0.95; 57.9 CPU-minutes on 2
+cores): a 256-d descriptor and negatives beyond 10 m instead of 50 (README "Real KITTI
+geometry": the false positives lie 5-50 m from the query as often as farther):
   bash scripts/with_jemalloc.sh python train.py --config configs/kitti_bev.py:lidar_only \
       --workdir runs/kitti_bev_long --config.model.vlad_clusters=64 \
-      --config.model.vlad_output_dim=256 --config.train.max_steps=2500 \
-      --config.train.eval_every=250 --config.train.checkpoint_every=250
+      --config.model.vlad_output_dim=256 --config.data.d_neg=10.0 \
+      --config.train.max_steps=3900 --config.train.eval_every=500 \
+      --config.train.checkpoint_every=500
 (jemalloc: the system malloc spent ~30 % of the CPU time in the kernel here; README "Real
 KITTI geometry" has the shorter runs and their figures).
 """
