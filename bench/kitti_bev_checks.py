@@ -1,4 +1,4 @@
-"""Two checks of the real-geometry recipe (configs/kitti_bev.py, README "Real KITTI geometry").
+"""Checks of the real-geometry recipe (configs/kitti_bev.py, README "Real KITTI geometry").
 
 python bench/kitti_bev_checks.py point-branch --demo runs/demo --out runs/kb_sim2real
     Writes a LiDAR-only run folder holding the point branch of a trained (fused) LCPR
@@ -329,8 +329,12 @@ def main(argv=None):
     m.add_argument("--checkpoint", default="latest", help="best, latest or a step folder")
     m.add_argument("--out", default="")
     args = p.parse_args(argv)
-    commands = {"point-branch": point_branch, "bn": bn, "checkpoints": checkpoints}
-    commands["mistakes"] = mistakes
+    commands = {
+        "point-branch": point_branch,
+        "bn": bn,
+        "checkpoints": checkpoints,
+        "mistakes": mistakes,
+    }
     commands[args.command](args)
 
 
