@@ -240,17 +240,15 @@ def mistakes(args) -> None:
     from lcpr_jax.retrieval import metrics
     from lcpr_jax.retrieval.search import loop_top_k
     from lcpr_jax.runs.checkpoints import LATEST_DIR, load_variables
-    from lcpr_jax.runs.config_store import read_config
 
     logging.set_verbosity(logging.ERROR)  # Orbax notes on every restore
     workdir = Path(args.workdir)
-    config = read_config(workdir)
+    step = args.checkpoint
+    path = workdir / LATEST_DIR / step if step.isdigit() else None
+    config, variables = load_variables(workdir, str(path) if path else step)
     e = config.eval
     d_pos, min_gap = float(e.d_pos), int(e.min_gap)
     (cache,) = ensure_caches(config.data, [args.sequence])
-    step = args.checkpoint
-    path = workdir / LATEST_DIR / step if step.isdigit() else None
-    _, variables = load_variables(workdir, str(path) if path else step)
     model = build_model(config.model)
     desc = embed_sequence(
         None,

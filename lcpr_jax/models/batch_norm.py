@@ -1,10 +1,12 @@
-"""Eval-mode BatchNorm folding: a BatchNorm next to a linear layer as that layer's weights.
+"""BatchNorm as cheaper equivalents: eval-mode folding, and one train-mode fused tail.
 
 In eval mode a BatchNorm is the per-feature affine map `x * a + b` with
 `a = scale / sqrt(var + eps)` and `b = bias - mean * a` (running statistics), so it can be
 folded into the kernel of a bias-free product before it (`bn(x @ W) = x @ (W * a) + b`) or
 after it (`bn(x) @ W = x @ (a[:, None] * W) + b @ W`): the same function up to rounding,
-without the element-wise passes. Training always runs the plain modules.
+without the element-wise passes. In training the modules run unchanged, except each
+grouping stage's last BatchNorm + ReLU + max over neighbours (`batch_norm_relu_max`, a
+custom VJP with the same forward, used by point_embed.GroupMaxBatchNorm on one device).
 """
 
 from functools import partial
