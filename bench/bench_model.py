@@ -128,6 +128,7 @@ sys.path.insert(0, str(ROOT))
 
 from bench.malloc_check import malloc_in_use  # noqa: E402
 from lcpr_jax.config_file import load_config  # noqa: E402
+from lcpr_jax.export.substitute import swapped  # noqa: E402
 from lcpr_jax.models import build_model, point_embed  # noqa: E402
 from lcpr_jax.models.summary import flops_of  # noqa: E402
 from lcpr_jax.ops import farthest_point_sample, gather_points, knn_indices  # noqa: E402
@@ -161,14 +162,13 @@ class CachedPointOps:
     """
 
     def __init__(self):
-        self.cache, self.saved = {}, None
+        self.cache, self.swap = {}, None
 
     def _key(self, name, x, n):
         return (name, tuple(x.shape), n, float(x.detach().double().sum()))
 
     def __enter__(self):
         fps, knn = lcpr_torch.farthest_point_sample, lcpr_torch.knn
-        self.saved = (fps, knn)
 
         def cached_fps(xyz, num, start=0):
             key = self._key("fps", xyz, num)
@@ -182,12 +182,17 @@ class CachedPointOps:
                 self.cache[key] = knn(queries, xyz, k)
             return self.cache[key]
 
-        lcpr_torch.farthest_point_sample = torch.compiler.disable(cached_fps)
-        lcpr_torch.knn = torch.compiler.disable(cached_knn)
+        self.swap = swapped(
+            (
+                (lcpr_torch, "farthest_point_sample", torch.compiler.disable(cached_fps)),
+                (lcpr_torch, "knn", torch.compiler.disable(cached_knn)),
+            )
+        )
+        self.swap.__enter__()
         return self
 
     def __exit__(self, *exc):
-        lcpr_torch.farthest_point_sample, lcpr_torch.knn = self.saved
+        return self.swap.__exit__(*exc)
 
 
 class CachedJaxPointOps:
@@ -195,7 +200,7 @@ class CachedJaxPointOps:
 
     The same sampling work as `CachedPointOps` gives the PyTorch rows: before the `jax
     cached` rows are compiled, the FPS / kNN names that `lcpr_jax.models.point_embed` calls
-    are replaced (as `lcpr_jax.export.substitute` does) by lookups of the indices that the
+    are replaced (with `lcpr_jax.export.substitute.swapped`) by lookups of the indices that the
     real `lcpr_jax.ops` functions gave for the bench's inputs, so in the compiled step or
     forward they are constants. Looked up by the call's shapes; a call the cache does not
     hold raises, so a cached row never runs other inputs' indices.
@@ -211,7 +216,7 @@ class CachedJaxPointOps:
             self.cache[("fps", xyz.shape, num, m.fps_start_index)] = np.asarray(centre_idx)
             self.cache[("knn", centres.shape, xyz.shape, m.num_neighbours)] = np.asarray(nbr_idx)
             xyz = centres
-        self.saved = None
+        self.swap = None
 
     def _lookup(self, key):
         if key not in self.cache:
@@ -219,17 +224,25 @@ class CachedJaxPointOps:
         return jnp.asarray(self.cache[key])
 
     def __enter__(self):
-        self.saved = (point_embed.farthest_point_sample, point_embed.knn_indices)
-        point_embed.farthest_point_sample = lambda xyz, num, start=0: self._lookup(
-            ("fps", xyz.shape, num, start)
+        self.swap = swapped(
+            (
+                (
+                    point_embed,
+                    "farthest_point_sample",
+                    lambda xyz, num, start=0: self._lookup(("fps", xyz.shape, num, start)),
+                ),
+                (
+                    point_embed,
+                    "knn_indices",
+                    lambda queries, xyz, k: self._lookup(("knn", queries.shape, xyz.shape, k)),
+                ),
+            )
         )
-        point_embed.knn_indices = lambda queries, xyz, k: self._lookup(
-            ("knn", queries.shape, xyz.shape, k)
-        )
+        self.swap.__enter__()
         return self
 
     def __exit__(self, *exc):
-        point_embed.farthest_point_sample, point_embed.knn_indices = self.saved
+        return self.swap.__exit__(*exc)
 
 
 class PeakRss:

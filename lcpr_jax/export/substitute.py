@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+from unittest import mock
 
 from lcpr_jax.export import point_ops
 from lcpr_jax.models import lcpr, point_embed
@@ -37,16 +38,17 @@ SUBSTITUTED = {
 
 
 @contextlib.contextmanager
+def swapped(substitutes):
+    """Within the block each `(module, name, replacement)` of `substitutes` has `module.name`
+    bound to `replacement`; the originals are put back afterwards, also on error."""
+    with contextlib.ExitStack() as stack:
+        for module, name, replacement in substitutes:
+            stack.enter_context(mock.patch.object(module, name, replacement))
+        yield
+
+
 def exportable_point_ops(target: str = "jax"):
     """Within the block, LCPR and the baselines built on PointEmbed trace the export
     formulations for `target` ("jax" or "onnx"); the originals are put back afterwards,
     also on error."""
-    substitutes = _SUBSTITUTES[target]
-    saved = [(module, name, getattr(module, name)) for module, name, _ in substitutes]
-    try:
-        for module, name, replacement in substitutes:
-            setattr(module, name, replacement)
-        yield
-    finally:
-        for module, name, original in saved:
-            setattr(module, name, original)
+    return swapped(_SUBSTITUTES[target])
