@@ -40,13 +40,33 @@ def checksums(arrays: dict) -> dict:
     }
 
 
-def sequence_cache_dir(cache_dir: str | os.PathLike, sequence: str, image_size, num_points) -> Path:
+def sequence_cache_dir(
+    cache_dir: str | os.PathLike,
+    sequence: str,
+    image_size,
+    num_points,
+    *,
+    seed: int = 0,
+    max_range: float = 0.0,
+    ground_normalise: bool = False,
+) -> Path:
     """Folder of one sequence's cache for the given network input size (`image_size` None:
-    a LiDAR-only cache)."""
-    if image_size is None:
-        return Path(cache_dir) / f"{sequence}_{num_points}p"
-    height, width = image_size
-    return Path(cache_dir) / f"{sequence}_{height}x{width}_{num_points}p"
+    a LiDAR-only cache) and preparation settings.
+
+    Settings other than the defaults get their own folder (`_seed1`, `_range30`,
+    `_ground`), so two runs that differ only in them (two seeds side by side) do not
+    rebuild, and write into, each other's cache; the defaults keep the plain name."""
+    name = f"{sequence}_{num_points}p"
+    if image_size is not None:
+        height, width = image_size
+        name = f"{sequence}_{height}x{width}_{num_points}p"
+    if seed:
+        name += f"_seed{int(seed)}"
+    if max_range:
+        name += f"_range{float(max_range):g}"
+    if ground_normalise:
+        name += "_ground"
+    return Path(cache_dir) / name
 
 
 @dataclass

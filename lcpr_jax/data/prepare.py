@@ -15,6 +15,8 @@ data.lidar_only) is cached without images: no image is read, resized, written or
 from __future__ import annotations
 
 import argparse
+import contextlib
+import fcntl
 import hashlib
 import json
 import os
@@ -180,7 +182,39 @@ def prepare_sequence(
     """
     lidar_only = not sequence.has_images
     image_size = None if lidar_only else (int(image_size[0]), int(image_size[1]))
-    out = sequence_cache_dir(cache_dir, sequence.name, image_size, num_points)
+    out = sequence_cache_dir(
+        cache_dir,
+        sequence.name,
+        image_size,
+        num_points,
+        seed=seed,
+        max_range=max_range,
+        ground_normalise=ground_normalise,
+    )
+    with _one_process_at_a_time(out):
+        return _prepare(sequence, out, image_size, num_points, max_range, ground_normalise,
+                        seed, progress, workers)  # fmt: skip
+
+
+@contextlib.contextmanager
+def _one_process_at_a_time(out: Path):
+    """Holds an exclusive lock on `out` while its cache is checked or written: a second
+    process started beside the first (two trainings on a fresh dataset, an evaluation)
+    waits for it and then opens the finished cache, instead of rewriting the memory-mapped
+    arrays the first one is filling (which killed the reader with a bus error)."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with open(out.parent / f".{out.name}.lock", "w") as lock:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            print(f"waiting for another process preparing {out}", file=sys.stderr)
+            fcntl.flock(lock, fcntl.LOCK_EX)
+        yield  # closing the file releases the lock
+
+
+def _prepare(sequence, out, image_size, num_points, max_range, ground_normalise, seed,
+             progress, workers) -> SequenceCache:  # fmt: skip
+    lidar_only = image_size is None
     params = {
         "sequence": sequence.name,
         "format": sequence.format,

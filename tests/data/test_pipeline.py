@@ -1,5 +1,6 @@
 """ensure_caches: generate missing synthetic sequences, prepare, and do nothing the second time."""
 
+import importlib
 import json
 import sys
 import types
@@ -22,6 +23,9 @@ def fake_generate(monkeypatch):
         write_kitti_sequence(root, sequence, num_frames=num_frames, seed=seed)
         return root / "sequences" / sequence
 
+    # The world version is read from the real generator module under the fake package:
+    # import it first, so the test does not depend on another test having done so.
+    importlib.import_module("lcpr_jax.data.synthetic.generator")
     module = types.ModuleType("lcpr_jax.data.synthetic")
     module.generate = generate
     monkeypatch.setitem(sys.modules, "lcpr_jax.data.synthetic", module)

@@ -4,6 +4,7 @@ import json
 import os
 import subprocess
 import sys
+import warnings
 
 import numpy as np
 import pytest
@@ -76,6 +77,55 @@ def test_changed_input_rebuilds(seq, tmp_path):
     with pytest.warns(UserWarning, match="inputs or settings changed, rebuilding"):
         cache = prepare_sequence(seq, tmp_path / "cache", (12, 16), 64, progress=False)
     np.testing.assert_array_equal(cache.points[3], np.tile(np.float32([1, 2, 3]), (64, 1)))
+
+
+def test_other_settings_get_their_own_folder(seq, tmp_path):
+    # Two runs side by side that differ in the resampling seed (or range, ground) must not
+    # rebuild each other's cache: each setting has its own folder, the defaults the plain one.
+    plain = prepare_sequence(seq, tmp_path, (12, 16), 64, progress=False)
+    other = prepare_sequence(seq, tmp_path, (12, 16), 64, seed=1, progress=False)
+    ranged = prepare_sequence(
+        seq, tmp_path, (12, 16), 64, max_range=30.0, ground_normalise=True, progress=False
+    )
+    assert plain.path.name == "00_12x16_64p"
+    assert other.path.name == "00_12x16_64p_seed1"
+    assert ranged.path.name == "00_12x16_64p_range30_ground"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a rebuild warns: none may happen
+        again = prepare_sequence(seq, tmp_path, (12, 16), 64, progress=False)
+    np.testing.assert_array_equal(again.points, plain.points)
+
+
+def test_a_second_process_waits_for_the_first(seq, tmp_path):
+    # While one process holds the folder's lock (it is writing the cache), another one
+    # waits instead of rewriting the arrays; it then opens the finished cache.
+    from lcpr_jax.data.prepare import _one_process_at_a_time
+
+    out = tmp_path / "cache" / "00_12x16_64p"
+    code = (
+        "import sys; from lcpr_jax.data.readers import read_sequence; "
+        "from lcpr_jax.data.prepare import prepare_sequence; "
+        f"c = prepare_sequence(read_sequence('kitti', {str(tmp_path)!r}, '00'), "
+        f"{str(tmp_path / 'cache')!r}, (12, 16), 64, progress=False); print(len(c))"
+    )
+    with _one_process_at_a_time(out):
+        child = subprocess.Popen(
+            [sys.executable, "-c", code],
+            cwd=REPO_ROOT,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        try:
+            child.wait(timeout=5)
+            pytest.fail("the second process did not wait for the lock")
+        except subprocess.TimeoutExpired:
+            pass
+        assert not (out / "meta.json").exists()
+    stdout, stderr = child.communicate(timeout=120)
+    assert child.returncode == 0, stderr
+    assert stdout.strip() == str(N)
+    assert "waiting for another process preparing" in stderr
 
 
 def test_seed_range_crop_and_ground(seq, tmp_path):
