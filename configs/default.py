@@ -358,6 +358,11 @@ def _data_config(size: str) -> ml_collections.ConfigDict:
         # Hard negatives refreshed every 50 steps (train.mining_every): fused max F1 on towns
         # 02/08/09 0.721 mean over two seeds, against 0.672 with random ones (README, Train).
         d.mining = "hard"
+        # Negatives from 7.5 m on, not 50: the places a few metres past the 5 m revisit
+        # radius are the evaluation's false positives, and a recipe that never contrasts
+        # them does not learn them apart. Fused max F1 on towns 02/08/09, mean of two seeds:
+        # 0.805 against 0.697 at 50 m (10 m 0.779, 20 m 0.751 with one seed; README, Train).
+        d.d_neg = 7.5
     return d
 
 

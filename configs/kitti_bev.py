@@ -92,6 +92,10 @@ def get_config(variant: str = ""):
     d.augment_color_jitter = 0.0  # no images
     # KITTI scans at 10 Hz: 10 s keeps the same pass out of the positives, as on KITTI.
     d.time_exclusion_s = 10.0
+    # Negatives beyond 50 m (not the synthetic demo's 7.5 m) for the 500-step recipe: 10 m
+    # gave 0.687 max F1 on 06 at step 500 against 0.769 (64-d, one seed each), while the
+    # 256-d, 3900-step target run above is best with 10 m (README "Real KITTI geometry").
+    d.d_neg = 50.0
     # Its own length: the synthetic demo's default (200 steps) is not this recipe's.
     t = config.train
     t.max_steps = 500
