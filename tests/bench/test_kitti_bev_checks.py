@@ -26,16 +26,31 @@ import kitti_bev_checks  # noqa: E402
 VALIDATION = {1: 0.4, 2: 0.7}
 
 
+def _random_like(shapes, rng):
+    """Random variables of the given shapes (BatchNorm variances positive): faster than
+    running the model's init, which these checks do not need."""
+
+    def fill(path, s):
+        if path[-1].key == "var":
+            return jnp.asarray(rng.uniform(0.5, 2.0, s.shape), s.dtype)
+        return jnp.asarray(rng.normal(0.0, 0.2, s.shape), s.dtype)
+
+    return jax.tree_util.tree_map_with_path(fill, shapes)
+
+
 def _save_steps(workdir: Path, config, steps) -> None:
     """config.json, metrics.jsonl and a latest checkpoint at each step, each with other
     random weights (so the steps score differently)."""
     write_config(workdir, config)
     model = build_model(config.model)
     ckpts = Checkpoints(workdir, config)
-    for step in steps:
-        variables = init_variables(
-            model, jax.random.PRNGKey(step), config.data.image_size, config.data.num_points
+    shapes = jax.eval_shape(
+        lambda: init_variables(
+            model, jax.random.PRNGKey(0), config.data.image_size, config.data.num_points
         )
+    )
+    for step in steps:
+        variables = _random_like(shapes, np.random.default_rng(step))
         state = create_train_state(model, variables, make_optimizer(config.train, 10))
         ckpts.save(step, state.replace(step=jnp.int32(step)), {"data": {"epoch": 0}}, best=True)
     ckpts.close()
