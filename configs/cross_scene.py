@@ -91,10 +91,11 @@ def get_config(variant: str = ""):
     d.frame_groups = (("03", "04"),)
     # Training: hard negatives and every augmentation (lcpr_jax/data/augment.py).
     d.mining = "hard"
-    # Negatives beyond 50 m, not the demo's 7.5 m: with 10 / 7.5 m LCPR gained 0.03-0.07 on
-    # same direction, lane offset and summer -> winter and lost 0.03-0.10 on reverse and
-    # the canal; the mean of the columns 0.626 / 0.642 against 0.633 is within the seeds'
-    # spread (README, ablations of the cross-scene benchmark); the table's rows are trained so.
+    # Negatives beyond 50 m, not the demo's 7.5 m: with 7.5 m LCPR gained 0.02-0.12 on
+    # same direction, lane offset and summer -> winter and lost 0.03-0.09 on reverse and
+    # the canal (two seeds each; mean of the columns 0.642 / 0.643 against 0.633 / 0.621;
+    # 10 m alike), and reverse is where LCPR is furthest behind already (README, ablations
+    # of the cross-scene benchmark); the table's rows are trained so.
     d.d_neg = 50.0
     d.augment = True
     d.augment_gamma = 0.2
