@@ -48,7 +48,8 @@ geometry": the false positives lie 5-50 m from the query as often as farther):
       --config.train.max_steps=3900 --config.train.eval_every=500 \
       --config.train.checkpoint_every=500
 (jemalloc: the system malloc spent ~30 % of the CPU time in the kernel here; README "Real
-KITTI geometry" has the shorter runs and their figures).
+KITTI geometry" has the shorter runs and their figures). A cosine decay of the learning rate
+(`--config.train.schedule=cosine`) was no better: 0.899 and 0.844 over two seeds.
 """
 
 from configs import default
