@@ -49,7 +49,8 @@ geometry": the false positives lie 5-50 m from the query as often as farther):
       --config.train.checkpoint_every=500
 (jemalloc: the system malloc spent ~30 % of the CPU time in the kernel here; README "Real
 KITTI geometry" has the shorter runs and their figures). A cosine decay of the learning rate
-(`--config.train.schedule=cosine`) was no better: 0.899 and 0.844 over two seeds.
+(`--config.train.schedule=cosine`) was no better: 0.899 and 0.844 over two seeds; nor
+the batch-wide margin (`--config.train.global_margin=0.2`): 0.873.
 """
 
 from configs import default
