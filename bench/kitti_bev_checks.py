@@ -33,6 +33,13 @@ python bench/kitti_bev_checks.py mistakes --workdir runs/kb_long_vlad256 --check
     accepted at the max-F1 threshold by their distance from the query (within 50 m: places
     the recipe's d_neg = 50 m never contrasts). `--checkpoint`: best, latest or a step.
     Writes OUT/mistakes.json (default WORKDIR/mistakes.json).
+python bench/kitti_bev_checks.py postprocess --workdir runs/kb_dneg10 --checkpoint 3500 3900
+    Descriptor post-processing, no retraining: each checkpoint's descriptors scored on the
+    evaluation sequence (default 06) raw, and PCA-whitened with the mean and covariance of
+    its descriptors of the training sequence (default 05-train; eigenvalue powers
+    `--powers`, -0.5 = full whitening, and kept dimensions `--dims`), then the
+    snapshot ensemble of all the listed checkpoints (their L2-normalised descriptors
+    concatenated, raw and whitened). Nothing of 06 is fitted. Writes OUT/postprocess.json.
 """
 
 from __future__ import annotations
@@ -300,6 +307,67 @@ def mistakes(args) -> None:
     print(f"wrote {file}")
 
 
+def postprocess(args) -> None:
+    from absl import logging
+
+    from lcpr_jax.data.pipeline import ensure_caches
+    from lcpr_jax.embed import embed_sequence
+    from lcpr_jax.evaluation.run import _network_forward
+    from lcpr_jax.models import build_model
+    from lcpr_jax.retrieval import metrics
+    from lcpr_jax.retrieval.whitening import fit_whitening
+    from lcpr_jax.runs.checkpoints import LATEST_DIR, load_variables
+    from lcpr_jax.runs.config_store import read_config
+
+    logging.set_verbosity(logging.ERROR)  # Orbax notes on every restore
+    workdir = Path(args.workdir)
+    config = read_config(workdir)
+    e = config.eval
+    model = build_model(config.model)
+    forward = _network_forward(model, False)
+    train_cache, eval_cache = ensure_caches(config.data, [args.train_sequence, args.sequence])
+    positions = np.asarray(eval_cache.positions)
+
+    def score(d):
+        r = metrics.loop_closure_pr(d, positions, float(e.d_pos), int(e.min_gap))
+        return {
+            "max_f1": round(float(r.max_f1), 3),
+            "r_at_100p": round(float(r.recall_at_100_precision), 3),
+            "r_at_1": round(float(r.recall_at["1"]), 3),
+        }
+
+    def scored_variants(train_d, eval_d):
+        out = {"raw": score(eval_d)}
+        for power in args.powers:
+            for dims in args.dims:
+                white = fit_whitening(train_d, power, dims)
+                out[f"power {power} dims {dims or 'all'}"] = score(white(eval_d))
+        return out
+
+    rows, train_all, eval_all = {}, [], []
+    for step in args.checkpoint:
+        path = workdir / LATEST_DIR / step if step.isdigit() else None
+        _, variables = load_variables(workdir, str(path) if path else step)
+        embed = [
+            embed_sequence(
+                None, variables, c, config.data, int(e.batch_size), False, forward=forward
+            )["full"]
+            for c in (train_cache, eval_cache)
+        ]
+        train_all.append(embed[0])
+        eval_all.append(embed[1])
+        rows[step] = scored_variants(*embed)
+        print(json.dumps({"checkpoint": step, **rows[step]}), flush=True)
+    if len(args.checkpoint) > 1:
+        name = "ensemble " + "+".join(args.checkpoint)
+        rows[name] = scored_variants(np.concatenate(train_all, 1), np.concatenate(eval_all, 1))
+        print(json.dumps({"checkpoint": name, **rows[name]}), flush=True)
+    out = Path(args.out or workdir / "postprocess.json")
+    meta = {"train_sequence": args.train_sequence, "sequence": args.sequence}
+    out.write_text(json.dumps({**meta, "rows": rows}, indent=1))
+    print(f"wrote {out}")
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
@@ -326,12 +394,21 @@ def main(argv=None):
     m.add_argument("--sequence", default="06")
     m.add_argument("--checkpoint", default="latest", help="best, latest or a step folder")
     m.add_argument("--out", default="")
+    w = sub.add_parser("postprocess")
+    w.add_argument("--workdir", required=True)
+    w.add_argument("--checkpoint", nargs="+", default=["latest"], help="best, latest, steps")
+    w.add_argument("--train-sequence", default="05-train", help="fits the whitening")
+    w.add_argument("--sequence", default="06", help="scored")
+    w.add_argument("--powers", type=float, nargs="+", default=[-0.5, -0.25])
+    w.add_argument("--dims", type=int, nargs="+", default=[0, 128], help="0: all")
+    w.add_argument("--out", default="")
     args = p.parse_args(argv)
     commands = {
         "point-branch": point_branch,
         "bn": bn,
         "checkpoints": checkpoints,
         "mistakes": mistakes,
+        "postprocess": postprocess,
     }
     commands[args.command](args)
 

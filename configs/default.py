@@ -446,6 +446,12 @@ def _eval_config() -> ml_collections.ConfigDict:
     # (verify.horizontal_constraint; 0.03 helped town 02's R@100%P but cut its Recall@1: off).
     e.verify_min_constraint = 0.0
     e.sequence_length = 0
+    # A "+ whitening" row: the descriptor PCA-whitened on data.train_sequences' descriptors
+    # (retrieval/whitening.py; eigenvalue ** whiten_power, -0.5 full whitening, 0: off),
+    # keeping whiten_dims principal directions (0: all); saved as eval/whitening.npz for the
+    # loop detector (LoopDetector.from_checkpoint(..., whitening=True)).
+    e.whiten_power = 0.0
+    e.whiten_dims = 0
     return e
 
 

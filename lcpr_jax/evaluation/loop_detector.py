@@ -10,7 +10,7 @@ import numpy as np
 
 from lcpr_jax.data.preprocess import RESAMPLE_SEED, model_inputs, resample_points, resize_image
 from lcpr_jax.data.range_cache import range_image_params, supplied_extras
-from lcpr_jax.errors import DataError
+from lcpr_jax.errors import ConfigError, DataError
 from lcpr_jax.evaluation import verify
 from lcpr_jax.evaluation.pose_graph import Loop
 from lcpr_jax.models.inputs import (
@@ -21,6 +21,7 @@ from lcpr_jax.models.inputs import (
     takes,
 )
 from lcpr_jax.ops.range_image import project
+from lcpr_jax.retrieval.whitening import WHITENED_ROW
 
 
 @dataclass(frozen=True)
@@ -53,6 +54,8 @@ class LoopDetector:
     `min_constraint` one whose registration may slide (verify.horizontal_constraint).
     sequence_length L > 1: distances are means over L-frame diagonals (evaluation/sequence.py),
     so `add` answers for frame len(self) - L, L - 1 frames late.
+    whitening: a retrieval.whitening.Whitening applied to every descriptor `describe` makes
+    (from_checkpoint(..., whitening=True) loads the one evaluate.py fitted).
     """
 
     def __init__(
@@ -70,8 +73,11 @@ class LoopDetector:
         max_sc_distance: float | None = None,
         translation_weight: float = verify.DEFAULT_TRANSLATION_WEIGHT,
         min_constraint: float | None = verify.DEFAULT_MIN_CONSTRAINT,
+        whitening=None,
     ):
         from lcpr_jax.embed import BranchParallelForward, make_forward
+
+        self.whitening = whitening
 
         self.verify_top_k = int(verify_top_k)
         self.min_fitness = verify.DEFAULT_FITNESS if min_fitness is None else float(min_fitness)
@@ -113,15 +119,25 @@ class LoopDetector:
 
     @classmethod
     def from_checkpoint(
-        cls, workdir, which: str = "best", threshold=None, min_gap: int = 50, **options
+        cls,
+        workdir,
+        which: str = "best",
+        threshold=None,
+        min_gap: int = 50,
+        whitening: bool = False,
+        **options,
     ):
         """Loads `workdir`'s checkpoint (contract: runs.checkpoints.load_variables).
 
         threshold None: the max-F1 threshold that `evaluate.py` wrote to
         `workdir/eval/results.json` for the full descriptor, when there is one.
+        whitening: also load the whitening evaluate.py fitted (eval.whiten_power) and take
+        the "+ whitening" row's threshold; ConfigError when that evaluation was of another
+        checkpoint or fitted none.
         """
         from lcpr_jax.runs.checkpoints import load_variables
 
+        white = saved_whitening(workdir, which) if whitening else None
         config, variables = load_variables(workdir, which)
         from lcpr_jax.models import build_model
         from lcpr_jax.runs.checkpoint_fit import check_variables_fit
@@ -130,8 +146,8 @@ class LoopDetector:
             variables, build_model(config.model), config.data, f"checkpoint {which} of {workdir}"
         )
         if threshold is None:
-            threshold = saved_threshold(workdir)
-        return cls.from_variables(config, variables, threshold, min_gap, **options)
+            threshold = saved_threshold(workdir, whitened=white is not None)
+        return cls.from_variables(config, variables, threshold, min_gap, whitening=white, **options)
 
     @classmethod
     def from_export(cls, path, threshold=None, min_gap: int = 50):
@@ -211,10 +227,12 @@ class LoopDetector:
         return {"range_images": project(np.asarray(scan, np.float32), **self._range_params)[None]}
 
     def describe(self, image, scan) -> np.ndarray:
-        """float32 `[D]` descriptor of one frame (not added to the database)."""
+        """float32 `[D]` descriptor of one frame (not added to the database), whitened
+        when the detector has a whitening."""
         images, points = self.preprocess(image, scan)
         out = self._forward(self._variables, images, points, **self.lidar_extras(scan))
-        return np.asarray(out)[0].astype(np.float32)
+        descriptor = np.asarray(out)[0].astype(np.float32)
+        return descriptor if self.whitening is None else self.whitening(descriptor)
 
     def search(self, descriptor, num_frames: int | None = None) -> Match | None:
         """Best match of `descriptor` among frames 0 .. num_frames - min_gap, thresholded."""
@@ -275,14 +293,15 @@ class LoopDetector:
         return self.add_descriptor(self.describe(image, scan), scan)
 
 
-def saved_threshold(workdir) -> float | None:
-    """The full descriptor's max-F1 threshold in `workdir/eval/results.json`, if evaluated."""
+def saved_threshold(workdir, whitened: bool = False) -> float | None:
+    """The full descriptor's max-F1 threshold in `workdir/eval/results.json`, if evaluated
+    (`whitened`: its "+ whitening" row's)."""
     file = Path(workdir) / "eval" / "results.json"
     if not file.is_file():
         return None
     try:
         results = json.loads(file.read_text())
-        primary = results["primary"]
+        primary = results["primary"] + (WHITENED_ROW if whitened else "")
         values = [
             r["threshold_at_max_f1"]
             for r in results["methods"][primary].values()
@@ -291,3 +310,26 @@ def saved_threshold(workdir) -> float | None:
     except (KeyError, TypeError, json.JSONDecodeError):
         return None
     return float(np.mean(values)) if values else None
+
+
+def saved_whitening(workdir, which: str):
+    """The Whitening evaluate.py fitted for checkpoint `which` of `workdir`; ConfigError
+    naming the file when there is none, or when it was fitted for another checkpoint."""
+    from lcpr_jax.retrieval.whitening import load_whitening
+
+    file = Path(workdir) / "eval" / "results.json"
+    try:
+        results = json.loads(file.read_text()) if file.is_file() else {}
+    except json.JSONDecodeError:
+        results = {}
+    if "whitening" not in results:
+        raise ConfigError(
+            f"{file}: no whitening was fitted; run evaluate.py --workdir {workdir} "
+            f"--checkpoint {which} --config.eval.whiten_power=-0.25 first"
+        )
+    if str(results.get("checkpoint")) != str(which):
+        raise ConfigError(
+            f"{file}: the whitening was fitted for checkpoint {results.get('checkpoint')}, "
+            f"not {which}; evaluate checkpoint {which} with eval.whiten_power set"
+        )
+    return load_whitening(Path(workdir) / "eval" / results["whitening"]["file"])

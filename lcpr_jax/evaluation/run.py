@@ -16,6 +16,7 @@ import numpy as np
 from lcpr_jax.evaluation import plots, report
 from lcpr_jax.evaluation.plan import EvalSet, eval_sets, needed_sequences, same_inputs
 from lcpr_jax.retrieval import metrics
+from lcpr_jax.retrieval.whitening import WHITENED_ROW, WHITENING_FILE
 
 BRANCH_LABELS = {"image": "image branch", "points": "point branch", "fusion": "fusion branch"}
 SCAN_CONTEXT = "Scan Context"
@@ -96,6 +97,40 @@ def _score_scan_context(caches: dict, sets: list[EvalSet], protocol: str, e) -> 
             nb = sc.split_neighbours(db, q)
             out[s.name] = metrics.split_pr(None, db_pos, None, q_pos, e.d_pos, neighbours=nb)
     return out
+
+
+def _fit_whitening(config, forward, variables, caches: dict, progress: bool):
+    """The primary descriptor's Whitening fitted on data.train_sequences (eval.whiten_power,
+    eval.whiten_dims), or None with a note when the config names no training sequence.
+    `caches`: sequences already open (tests inject theirs); the rest are opened here."""
+    from lcpr_jax.data.pipeline import ensure_caches
+    from lcpr_jax.multihost import main_first
+    from lcpr_jax.retrieval.whitening import fit_whitening
+
+    names = [str(s) for s in config.data.get("train_sequences", ())]
+    if not names:
+        print("note: eval.whiten_power is set but data.train_sequences is empty", file=sys.stderr)
+        return None
+    _say(f"fitting the whitening on {', '.join(names)}", progress)
+    missing = [n for n in names if n not in caches]
+    opened = (
+        main_first("whiten-caches", lambda: ensure_caches(config.data, missing)) if missing else []
+    )
+    train_caches = {
+        **{n: caches[n] for n in names if n in caches},
+        **dict(zip(missing, opened, strict=True)),
+    }
+    descs = _embed_all(
+        forward,
+        variables,
+        {n: train_caches[n] for n in names},
+        config.data,
+        config.eval.batch_size,
+        progress,
+    )
+    train = np.concatenate([d["full"] for d in descs.values()])
+    e = config.eval
+    return fit_whitening(train, float(e.whiten_power), int(e.get("whiten_dims", 0)))
 
 
 def _check_lidar_only(model, caches: dict, model_config) -> None:
@@ -223,6 +258,12 @@ def evaluate(
     descs = _embed_all(forward, variables, caches, config.data, e.batch_size, progress)
     descs_primary = {n: d["full"] for n, d in descs.items()}
     scores[primary] = _score(descs_primary, caches, sets, protocol, e)
+    whitening = None
+    if float(e.get("whiten_power", 0.0)) != 0.0:
+        whitening = _fit_whitening(config, forward, variables, caches, progress)
+    if whitening is not None:
+        white = {n: whitening(d) for n, d in descs_primary.items()}
+        scores[primary + WHITENED_ROW] = _score(white, caches, sets, protocol, e)
     if with_branches:
         for b in model_branches:
             per_seq = {n: d[b] for n, d in descs.items()}
@@ -287,6 +328,16 @@ def evaluate(
     table = report.markdown_table(results)
     if not _is_main_process():  # several processes (--multihost): process 0 writes
         return {**results, "table": table, "figures": []}
+    if whitening is not None:
+        # Saved first: results.json's "+ whitening" threshold is only usable with it.
+        whitening.save(out_dir / WHITENING_FILE)
+        results["whitening"] = {
+            "file": WHITENING_FILE,
+            "power": whitening.power,
+            "dims": whitening.output_dim,
+            "fitted_on": [str(s) for s in config.data.train_sequences],
+            "frames": whitening.fitted_on,
+        }
     report.write_json(results, out_dir / "results.json")
     (out_dir / "results.md").write_text(table)
     figures = []

@@ -93,3 +93,17 @@ def test_range_image_models_get_the_range_image_of_the_full_scan(setup):
     # Not the range image of the 64 resampled points, which is much emptier.
     sparse = np.asarray(forward(variables, images, points))[0]
     assert np.abs(sparse - expected).max() > 1e-3
+
+
+def test_whitening_applies_to_every_described_frame(setup):
+    from lcpr_jax.retrieval.whitening import fit_whitening
+
+    config, model, variables, frames = setup
+    plain = LoopDetector(model, variables, config.data, min_gap=1)
+    raw = np.stack([plain.describe(img, scan) for img, scan in frames])
+    whitening = fit_whitening(np.random.default_rng(0).normal(size=(50, 8)), -0.5, dims=4)
+    det = LoopDetector(model, variables, config.data, min_gap=1, whitening=whitening)
+    for img, scan in frames:
+        det.add(img, scan)
+    assert det.descriptors.shape == (4, 4)
+    np.testing.assert_allclose(det.descriptors, whitening(raw), atol=1e-5)

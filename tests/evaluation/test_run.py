@@ -167,3 +167,57 @@ def test_evaluate_split_protocol_with_database_and_query_sequences(tmp_path):
     assert list(results["methods"]) == ["LCPR (untrained)", "Scan Context"]
     sc = results["methods"]["Scan Context"]["01"]
     assert sc["num_queries"] == sc["num_revisits"] == 64 and sc["recall_at"]["1"] > 0.9
+
+
+def test_whitening_row_file_and_what_the_loop_detector_reads(tmp_path):
+    from lcpr_jax.errors import ConfigError
+    from lcpr_jax.evaluation.loop_detector import saved_whitening
+    from lcpr_jax.retrieval.whitening import fit_whitening
+
+    config = get_config("tiny")
+    config.eval.min_gap = 8
+    config.eval.whiten_power = -0.5
+    config.data.train_sequences = ("00",)
+    train = _tiny_cache(tmp_path / "a", config)
+    query = _tiny_cache(tmp_path / "b", config)
+    model = ToyNet()
+    h, w = config.data.image_size
+    frame = (np.zeros((1, h, w, 3), np.float32), np.ones((1, config.data.num_points, 3)))
+    workdir = tmp_path / "run"
+    _save_best(workdir, config, model.init(jax.random.key(1), *frame))
+    results = evaluate(
+        config,
+        workdir,
+        "best",
+        caches={"00": train, "01": query},
+        scan_context=False,
+        progress=False,
+        model=model,
+    )
+    assert list(results["methods"])[:2] == ["LCPR", "LCPR + whitening"]
+    white_row = results["methods"]["LCPR + whitening"]["01"]
+    assert white_row != results["methods"]["LCPR"]["01"]
+    assert results["whitening"] == {
+        "file": "whitening.npz",
+        "power": -0.5,
+        "dims": 8,
+        "fitted_on": ["00"],
+        "frames": 64,
+    }
+    # The saved whitening is the one fitted on the training sequence's descriptors.
+    from lcpr_jax.embed import embed_sequence
+    from lcpr_jax.runs.checkpoints import load_variables
+
+    variables = load_variables(workdir, "best")[1]
+    train_desc = embed_sequence(model, variables, train, config.data, 16, False)
+    saved = saved_whitening(workdir, "best")
+    np.testing.assert_allclose(
+        saved(train_desc), fit_whitening(train_desc, -0.5)(train_desc), atol=1e-5
+    )
+    assert saved_threshold(workdir, whitened=True) == pytest.approx(
+        white_row["threshold_at_max_f1"]
+    )
+    with pytest.raises(ConfigError, match="fitted for checkpoint best, not latest"):
+        saved_whitening(workdir, "latest")
+    with pytest.raises(ConfigError, match="no whitening was fitted"):
+        saved_whitening(tmp_path / "elsewhere", "best")
