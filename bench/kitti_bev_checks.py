@@ -34,12 +34,14 @@ python bench/kitti_bev_checks.py mistakes --workdir runs/kb_long_vlad256 --check
     the recipe's d_neg = 50 m never contrasts). `--checkpoint`: best, latest or a step.
     Writes OUT/mistakes.json (default WORKDIR/mistakes.json).
 python bench/kitti_bev_checks.py postprocess --workdir runs/kb_dneg10 --checkpoint 3500 3900
-    Descriptor post-processing, no retraining: each checkpoint's descriptors scored on the
-    evaluation sequence (default 06) raw, and PCA-whitened with the mean and covariance of
-    its descriptors of the training sequence (default 05-train; eigenvalue powers
-    `--powers`, -0.5 = full whitening, and kept dimensions `--dims`), then the
-    snapshot ensemble of all the listed checkpoints (their L2-normalised descriptors
-    concatenated, raw and whitened). Nothing of 06 is fitted. Writes OUT/postprocess.json.
+    Descriptor post-processing, no retraining: each checkpoint's descriptors scored on each
+    of `--sequences` (default 05-val, to choose by, and 06) raw, and PCA-whitened with the
+    mean and covariance of its descriptors of the training sequence (default 05-train;
+    eigenvalue powers `--powers`, -0.5 = full whitening, and kept dimensions `--dims`),
+    then the snapshot ensemble of all the listed checkpoints (their L2-normalised
+    descriptors concatenated, raw and whitened) and their weight average (one network:
+    parameters and BatchNorm statistics averaged). Only the training sequence is fitted.
+    Writes OUT/postprocess.json.
 """
 
 from __future__ import annotations
@@ -316,6 +318,7 @@ def postprocess(args) -> None:
     from lcpr_jax.models import build_model
     from lcpr_jax.retrieval import metrics
     from lcpr_jax.retrieval.whitening import fit_whitening
+    from lcpr_jax.runs.average import average_variables
     from lcpr_jax.runs.checkpoints import LATEST_DIR, load_variables
     from lcpr_jax.runs.config_store import read_config
 
@@ -325,45 +328,60 @@ def postprocess(args) -> None:
     e = config.eval
     model = build_model(config.model)
     forward = _network_forward(model, False)
-    train_cache, eval_cache = ensure_caches(config.data, [args.train_sequence, args.sequence])
-    positions = np.asarray(eval_cache.positions)
+    names = [args.train_sequence, *args.sequences]
+    caches = dict(zip(names, ensure_caches(config.data, names), strict=True))
 
-    def score(d):
-        r = metrics.loop_closure_pr(d, positions, float(e.d_pos), int(e.min_gap))
+    def score(d, seq):
+        r = metrics.loop_closure_pr(d, caches[seq].positions, float(e.d_pos), int(e.min_gap))
         return {
             "max_f1": round(float(r.max_f1), 3),
             "r_at_100p": round(float(r.recall_at_100_precision), 3),
             "r_at_1": round(float(r.recall_at["1"]), 3),
         }
 
-    def scored_variants(train_d, eval_d):
-        out = {"raw": score(eval_d)}
-        for power in args.powers:
-            for dims in args.dims:
-                white = fit_whitening(train_d, power, dims)
-                out[f"power {power} dims {dims or 'all'}"] = score(white(eval_d))
-        return out
+    def scored_variants(descs):
+        """{sequence: {variant: scores}} of {sequence: [N, D]} (the training one included)."""
+        whitenings = {
+            f"power {power} dims {dims or 'all'}": fit_whitening(
+                descs[args.train_sequence], power, dims
+            )
+            for power in args.powers
+            for dims in args.dims
+        }
+        return {
+            seq: {"raw": score(descs[seq], seq)}
+            | {name: score(w(descs[seq]), seq) for name, w in whitenings.items()}
+            for seq in args.sequences
+        }
 
-    rows, train_all, eval_all = {}, [], []
+    def embed(variables):
+        return {
+            n: embed_sequence(
+                None, variables, c, config.data, int(e.batch_size), False, forward=forward
+            )["full"]
+            for n, c in caches.items()
+        }
+
+    def report(name, row):
+        rows[name] = row
+        brief = {s: {v: r["max_f1"] for v, r in per.items()} for s, per in row.items()}
+        print(json.dumps({"checkpoint": name, "max_f1": brief}), flush=True)
+
+    rows, descs_all, loaded = {}, [], []
     for step in args.checkpoint:
         path = workdir / LATEST_DIR / step if step.isdigit() else None
         _, variables = load_variables(workdir, str(path) if path else step)
-        embed = [
-            embed_sequence(
-                None, variables, c, config.data, int(e.batch_size), False, forward=forward
-            )["full"]
-            for c in (train_cache, eval_cache)
-        ]
-        train_all.append(embed[0])
-        eval_all.append(embed[1])
-        rows[step] = scored_variants(*embed)
-        print(json.dumps({"checkpoint": step, **rows[step]}), flush=True)
+        loaded.append(variables)
+        descs_all.append(embed(variables))
+        report(step, scored_variants(descs_all[-1]))
     if len(args.checkpoint) > 1:
-        name = "ensemble " + "+".join(args.checkpoint)
-        rows[name] = scored_variants(np.concatenate(train_all, 1), np.concatenate(eval_all, 1))
-        print(json.dumps({"checkpoint": name, **rows[name]}), flush=True)
+        joined = "+".join(args.checkpoint)
+        concatenated = {n: np.concatenate([d[n] for d in descs_all], 1) for n in names}
+        report(f"ensemble {joined}", scored_variants(concatenated))
+        # One network instead of several forwards (lcpr_jax/runs/average.py).
+        report(f"weight average {joined}", scored_variants(embed(average_variables(loaded))))
     out = Path(args.out or workdir / "postprocess.json")
-    meta = {"train_sequence": args.train_sequence, "sequence": args.sequence}
+    meta = {"train_sequence": args.train_sequence, "sequences": args.sequences}
     out.write_text(json.dumps({**meta, "rows": rows}, indent=1))
     print(f"wrote {out}")
 
@@ -398,7 +416,7 @@ def main(argv=None):
     w.add_argument("--workdir", required=True)
     w.add_argument("--checkpoint", nargs="+", default=["latest"], help="best, latest, steps")
     w.add_argument("--train-sequence", default="05-train", help="fits the whitening")
-    w.add_argument("--sequence", default="06", help="scored")
+    w.add_argument("--sequences", nargs="+", default=["05-val", "06"], help="scored")
     w.add_argument("--powers", type=float, nargs="+", default=[-0.5, -0.25])
     w.add_argument("--dims", type=int, nargs="+", default=[0, 128], help="0: all")
     w.add_argument("--out", default="")

@@ -104,16 +104,16 @@ def test_mistakes_agrees_with_the_checkpoint_scores(lidar_run, checkpoint_report
 def test_postprocess_scores_raw_whitened_and_the_ensemble(lidar_run, checkpoint_report):
     kitti_bev_checks.main(
         ["postprocess", "--workdir", str(lidar_run), "--checkpoint", "1", "2"]
-        + ["--train-sequence", "00", "--sequence", "00", "--dims", "0", "4"]
+        + ["--train-sequence", "00", "--sequences", "00", "--dims", "0", "4"]
     )
     rows = json.loads((lidar_run / "postprocess.json").read_text())["rows"]
-    assert list(rows) == ["1", "2", "ensemble 1+2"]
+    assert list(rows) == ["1", "2", "ensemble 1+2", "weight average 1+2"]
     for step, scored in zip(["1", "2"], checkpoint_report["rows"], strict=True):
         # The raw descriptors score as the checkpoint check scores the same step.
-        assert rows[step]["raw"]["max_f1"] == scored["00"]["max_f1"]
+        assert rows[step]["00"]["raw"]["max_f1"] == scored["00"]["max_f1"]
     variants = ["raw"] + [f"power {p} dims {d}" for p in (-0.5, -0.25) for d in ("all", 4)]
-    assert all(list(r) == variants for r in rows.values())
-    assert all(0.0 <= v["max_f1"] <= 1.0 for r in rows.values() for v in r.values())
+    assert all(list(r) == ["00"] and list(r["00"]) == variants for r in rows.values())
+    assert all(0.0 <= v["max_f1"] <= 1.0 for r in rows.values() for v in r["00"].values())
 
 
 def test_point_branch_keeps_only_the_point_modules(tmp_path):
