@@ -449,8 +449,11 @@ def _eval_config() -> ml_collections.ConfigDict:
     # A "+ whitening" row: the descriptor PCA-whitened on data.train_sequences' descriptors
     # (retrieval/whitening.py; eigenvalue ** whiten_power, -0.5 full whitening, 0: off),
     # keeping whiten_dims principal directions (0: all); saved as eval/whitening.npz for the
-    # loop detector (LoopDetector.from_checkpoint(..., whitening=True)).
-    e.whiten_power = 0.0
+    # loop detector (LoopDetector.from_checkpoint(..., whitening=True)). -0.25, chosen on
+    # the validation town 01 (0.853 max F1 against 0.823 with -0.5 and 0.812 without), gave
+    # the demo checkpoint 0.833 / 0.922 / 0.887 on towns 02 / 08 / 09 against 0.768 / 0.864
+    # / 0.875 (README "What make demo does").
+    e.whiten_power = -0.25
     e.whiten_dims = 0
     return e
 
@@ -486,6 +489,7 @@ def get_config(variant: str = "") -> ml_collections.ConfigDict:
     if size == "tiny":
         config.eval.sequences = ("01",)
         config.eval.verify_top_k = 0  # tests and smoke runs: registration costs seconds
+        config.eval.whiten_power = 0.0  # and embedding the training sequences again too
     for name in ablations:
         config.model.update(ABLATIONS[name])
     for name in baselines:

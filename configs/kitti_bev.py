@@ -66,7 +66,10 @@ SYNTHETIC = "synthetic"
 SYNTHETIC_ALL = "synthetic_all"
 SYNTHETIC_TOWNS = tuple(f"syn-{i:02d}" for i in range(7))
 SYNTHETIC_MORE_TOWNS = tuple(f"syn-{i}" for i in range(20, 38))
-OWN_PARTS = (UNSEEN_VAL, SYNTHETIC, SYNTHETIC_ALL)
+# `+long`: the issue-17 target run (256-d descriptor, negatives beyond 10 m, 3900 steps,
+# every checkpoint kept for python -m lcpr_jax.runs.average).
+LONG = "long"
+OWN_PARTS = (UNSEEN_VAL, SYNTHETIC, SYNTHETIC_ALL, LONG)
 
 
 def get_config(variant: str = ""):
@@ -103,8 +106,20 @@ def get_config(variant: str = ""):
     t.max_steps = 500
     t.eval_every = 100
     t.checkpoint_every = 100
+    if LONG in parts:
+        config.model.vlad_clusters = 64
+        config.model.vlad_output_dim = 256
+        d.d_neg = 10.0
+        t.max_steps = 3900
+        t.eval_every = 500
+        t.checkpoint_every = 500
+        t.keep_checkpoints = 10
     config.eval.protocol = "loop"
     config.eval.sequences = ("06",)
     config.eval.min_gap = 50  # frames, the loop protocol on KITTI (5 s at 10 Hz)
     config.eval.d_pos = 5.0
+    # Full whitening, chosen on 05-val (0.958 / 0.992 / 0.959 max F1 at the long run's steps
+    # 3000 / 3500 / 3900 against 0.940 / 0.975 / 0.928 with -0.25): 06 0.930 at step 3900
+    # against 0.889 unwhitened (README "Real KITTI geometry").
+    config.eval.whiten_power = -0.5
     return config

@@ -74,3 +74,23 @@ def test_every_size_trains_and_validates_on_sequences_it_generates():
         towns = {str(spec[0]) for spec in d.synthetic_sequences}
         assert set(d.train_sequences) <= towns, (size, d.train_sequences)
         assert set(d.val_sequences) <= towns, (size, d.val_sequences)
+
+
+def test_whitening_defaults_per_recipe():
+    from configs import kitti_bev
+
+    # Chosen on each recipe's validation sequences (README): softer on the synthetic demo,
+    # full on the real KITTI geometry; off at the tiny size (tests and smoke runs).
+    assert CONFIG.get_config("").eval.whiten_power == -0.25
+    assert CONFIG.get_config("tiny").eval.whiten_power == 0.0
+    assert kitti_bev.get_config("lidar_only").eval.whiten_power == -0.5
+
+
+def test_kitti_bev_long_is_the_target_run():
+    from configs import kitti_bev
+
+    short, long = kitti_bev.get_config("lidar_only"), kitti_bev.get_config("lidar_only+long")
+    assert (short.train.max_steps, long.train.max_steps) == (500, 3900)
+    assert (long.model.vlad_output_dim, long.data.d_neg) == (256, 10.0)
+    assert long.train.keep_checkpoints >= 3  # the last ones are averaged (runs/average.py)
+    assert tuple(long.model.branches) == ("points",) and long.variant == "lidar_only+long"

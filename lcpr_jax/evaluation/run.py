@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lcpr_jax.errors import DataError
 from lcpr_jax.evaluation import plots, report
 from lcpr_jax.evaluation.plan import EvalSet, eval_sets, needed_sequences, same_inputs
 from lcpr_jax.retrieval import metrics
@@ -101,7 +102,8 @@ def _score_scan_context(caches: dict, sets: list[EvalSet], protocol: str, e) -> 
 
 def _fit_whitening(config, forward, variables, caches: dict, progress: bool):
     """The primary descriptor's Whitening fitted on data.train_sequences (eval.whiten_power,
-    eval.whiten_dims), or None with a note when the config names no training sequence.
+    eval.whiten_dims), or None with a note when the config names no training sequence or
+    they cannot be read.
     `caches`: sequences already open (tests inject theirs); the rest are opened here."""
     from lcpr_jax.data.pipeline import ensure_caches
     from lcpr_jax.multihost import main_first
@@ -113,9 +115,17 @@ def _fit_whitening(config, forward, variables, caches: dict, progress: bool):
         return None
     _say(f"fitting the whitening on {', '.join(names)}", progress)
     missing = [n for n in names if n not in caches]
-    opened = (
-        main_first("whiten-caches", lambda: ensure_caches(config.data, missing)) if missing else []
-    )
+    try:
+        opened = (
+            main_first("whiten-caches", lambda: ensure_caches(config.data, missing))
+            if missing
+            else []
+        )
+    except DataError as err:
+        # Evaluating on other data (its recipe's training sequences absent): the other rows
+        # are still worth having.
+        print(f"note: no '{WHITENED_ROW.strip()}' row: {err}", file=sys.stderr)
+        return None
     train_caches = {
         **{n: caches[n] for n in names if n in caches},
         **dict(zip(missing, opened, strict=True)),
