@@ -124,19 +124,22 @@ class LoopDetector:
         which: str = "best",
         threshold=None,
         min_gap: int = 50,
-        whitening: bool = False,
+        whitening: bool | None = None,
         **options,
     ):
         """Loads `workdir`'s checkpoint (contract: runs.checkpoints.load_variables).
 
         threshold None: the max-F1 threshold that `evaluate.py` wrote to
         `workdir/eval/results.json` for the full descriptor, when there is one.
-        whitening: also load the whitening evaluate.py fitted (eval.whiten_power) and take
-        the "+ whitening" row's threshold; ConfigError when that evaluation was of another
-        checkpoint or fitted none.
+        whitening: True loads the whitening evaluate.py fitted (eval.whiten_power) and takes
+        the "+ whitening" row's threshold (ConfigError when that evaluation was of another
+        checkpoint or fitted none); None (default) does so when there is one for this
+        checkpoint; False uses the descriptor as the network gives it.
         """
         from lcpr_jax.runs.checkpoints import load_variables
 
+        if whitening is None:
+            whitening = has_saved_whitening(workdir, which)
         white = saved_whitening(workdir, which) if whitening else None
         config, variables = load_variables(workdir, which)
         from lcpr_jax.models import build_model
@@ -150,13 +153,19 @@ class LoopDetector:
         return cls.from_variables(config, variables, threshold, min_gap, whitening=white, **options)
 
     @classmethod
-    def from_export(cls, path, threshold=None, min_gap: int = 50):
+    def from_export(cls, path, threshold=None, min_gap: int = 50, whitening=None):
         """A detector on an export of `python -m lcpr_jax.export` (no model code).
 
         path: the export folder or its `descriptor.jaxexport` (run by JAX), or its
         `descriptor.onnx` (run by onnxruntime); model.json beside it gives the
-        preprocessing. threshold None: every best match is returned.
+        preprocessing. threshold None: every best match is returned (the "+ whitening"
+        row's threshold goes with a whitening). whitening: the run's eval/whitening.npz
+        (a path or a retrieval.whitening.Whitening), applied after the exported network.
         """
+        from lcpr_jax.retrieval.whitening import Whitening, load_whitening
+
+        if whitening is not None and not isinstance(whitening, Whitening):
+            whitening = load_whitening(whitening)
         from pathlib import Path
 
         from lcpr_jax.export import load
@@ -166,7 +175,9 @@ class LoopDetector:
         data = data_config(read_card(path))
         if Path(path).suffix == ".onnx":
             run = OnnxDescriptor(path)
-            detector = cls(lambda v, *a, **k: None, {}, data, threshold, min_gap)
+            detector = cls(
+                lambda v, *a, **k: None, {}, data, threshold, min_gap, whitening=whitening
+            )
             # onnxruntime runs outside jit: replace the jitted forward, same signature.
             detector._forward = lambda _v, images, points, **extra: run(
                 images, points, *extra.values()
@@ -174,7 +185,7 @@ class LoopDetector:
             return detector
         exported = load(path)
         forward = lambda _v, images, points, **extra: exported(images, points, *extra.values())  # noqa: E731
-        return cls(forward, {}, data, threshold, min_gap)
+        return cls(forward, {}, data, threshold, min_gap, whitening=whitening)
 
     def __len__(self) -> int:
         return self._count
@@ -312,16 +323,27 @@ def saved_threshold(workdir, whitened: bool = False) -> float | None:
     return float(np.mean(values)) if values else None
 
 
+def _saved_results(workdir) -> dict:
+    file = Path(workdir) / "eval" / "results.json"
+    try:
+        return json.loads(file.read_text()) if file.is_file() else {}
+    except json.JSONDecodeError:
+        return {}
+
+
+def has_saved_whitening(workdir, which: str) -> bool:
+    """Whether evaluate.py fitted a whitening for checkpoint `which` of `workdir`."""
+    results = _saved_results(workdir)
+    return "whitening" in results and str(results.get("checkpoint")) == str(which)
+
+
 def saved_whitening(workdir, which: str):
     """The Whitening evaluate.py fitted for checkpoint `which` of `workdir`; ConfigError
     naming the file when there is none, or when it was fitted for another checkpoint."""
     from lcpr_jax.retrieval.whitening import load_whitening
 
     file = Path(workdir) / "eval" / "results.json"
-    try:
-        results = json.loads(file.read_text()) if file.is_file() else {}
-    except json.JSONDecodeError:
-        results = {}
+    results = _saved_results(workdir)
     if "whitening" not in results:
         raise ConfigError(
             f"{file}: no whitening was fitted; run evaluate.py --workdir {workdir} "

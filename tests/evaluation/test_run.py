@@ -171,7 +171,7 @@ def test_evaluate_split_protocol_with_database_and_query_sequences(tmp_path):
 
 def test_whitening_row_file_and_what_the_loop_detector_reads(tmp_path):
     from lcpr_jax.errors import ConfigError
-    from lcpr_jax.evaluation.loop_detector import saved_whitening
+    from lcpr_jax.evaluation.loop_detector import has_saved_whitening, saved_whitening
     from lcpr_jax.retrieval.whitening import fit_whitening
 
     config = get_config("tiny")
@@ -217,6 +217,8 @@ def test_whitening_row_file_and_what_the_loop_detector_reads(tmp_path):
     assert saved_threshold(workdir, whitened=True) == pytest.approx(
         white_row["threshold_at_max_f1"]
     )
+    # LoopDetector.from_checkpoint's default: whiten when this checkpoint has a whitening.
+    assert has_saved_whitening(workdir, "best") and not has_saved_whitening(workdir, "latest")
     with pytest.raises(ConfigError, match="fitted for checkpoint best, not latest"):
         saved_whitening(workdir, "latest")
     with pytest.raises(ConfigError, match="no whitening was fitted"):
