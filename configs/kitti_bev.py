@@ -38,19 +38,23 @@ them, and link them beside 05-train (data.root must hold every training sequence
 (about 10 s a town of 300 frames on 2 busy cores). Each town is mined for tuples on its own
 (data.shared_world_frame is off), so no town's places pair with 05's.
 
-Target run (issue 17): at most 60 CPU-minutes of training. The best so far (0.89 max F1 on
-06 at its last checkpoint, step 3900, against Scan Context's 0.95; 57.9 CPU-minutes on 2
-cores): a 256-d descriptor and negatives beyond 10 m instead of 50 (README "Real KITTI
-geometry": the false positives lie 5-50 m from the query as often as farther):
-  bash scripts/with_jemalloc.sh python train.py --config configs/kitti_bev.py:lidar_only \
-      --workdir runs/kitti_bev_long --config.model.vlad_clusters=64 \
-      --config.model.vlad_output_dim=256 --config.data.d_neg=10.0 \
-      --config.train.max_steps=3900 --config.train.eval_every=500 \
-      --config.train.checkpoint_every=500
+Target run (issue 17): at most 60 CPU-minutes of training. `+long` is it (a 256-d
+descriptor, negatives beyond 10 m instead of 50, 3900 steps, every checkpoint kept; 47-58
+CPU-minutes on 2 cores), then its last three checkpoints averaged into one network and
+evaluated with the `+ whitening` row (eval.whiten_power -0.5, fitted on 05-train):
+  bash scripts/with_jemalloc.sh python train.py --config configs/kitti_bev.py:lidar_only+long \
+      --workdir runs/kitti_bev_long
+  python -m lcpr_jax.runs.average --workdir runs/kitti_bev_long --last 3 --out runs/kb_long_avg
+  python evaluate.py --workdir runs/kb_long_avg --config configs/kitti_bev.py \
+      --config.eval.verify_top_k=0
+Two seeds: 0.937 and 0.919 max F1 on 06 whitened (0.925 / 0.900 raw; the last checkpoint
+alone 0.930 / 0.914 whitened, 0.889 / 0.881 raw) against Scan Context's 0.953; Recall@1
+0.98-0.99 against its 0.967 (README "Real KITTI geometry": the false positives lie 5-50 m
+from the query as often as farther, which is why d_neg is 10 m there).
 (jemalloc: the system malloc spent ~30 % of the CPU time in the kernel here; README "Real
 KITTI geometry" has the shorter runs and their figures). A cosine decay of the learning rate
 (`--config.train.schedule=cosine`) was no better: 0.899 and 0.844 over two seeds; nor
-the batch-wide margin (`--config.train.global_margin=0.2`): 0.873.
+the batch-wide margin (`--config.train.global_margin=0.2`): 0.873 (both raw).
 """
 
 from configs import default
