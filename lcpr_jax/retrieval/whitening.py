@@ -5,8 +5,10 @@ shares (how open the road is, how far the walls are), so Euclidean distances bet
 places are dominated by them. Whitening rescales each principal direction of the training
 descriptors by its eigenvalue to the power `power` (-0.5: every direction to unit variance,
 Jegou & Chum, ECCV 2012; between -0.5 and 0: a softer version), then L2-normalises again.
-On real KITTI 06 it raised a LiDAR-only checkpoint's max F1 by 0.07-0.09 (README "Real KITTI
-geometry"). The fit reads only the training sequences' descriptors, never the evaluated ones.
+On real KITTI 06 it raised the last checkpoints of two seeds of the LiDAR-only long run from
+0.889 / 0.881 max F1 to 0.930 / 0.914, and the synthetic demo's town 02 from 0.768 / 0.771
+to 0.833 (README). The fit reads only the training sequences' descriptors, never the
+evaluated ones.
 """
 
 from __future__ import annotations
