@@ -448,11 +448,12 @@ def _eval_config() -> ml_collections.ConfigDict:
     e.sequence_length = 0
     # A "+ whitening" row: the descriptor PCA-whitened on data.train_sequences' descriptors
     # (retrieval/whitening.py; eigenvalue ** whiten_power, -0.5 full whitening, 0: off),
-    # keeping whiten_dims principal directions (0: all); saved as eval/whitening.npz for the
-    # loop detector (LoopDetector.from_checkpoint(..., whitening=True)). -0.25, chosen on
-    # the validation town 01 (0.853 max F1 against 0.823 with -0.5 and 0.812 without), gave
-    # the demo checkpoint 0.833 / 0.922 / 0.887 on towns 02 / 08 / 09 against 0.768 / 0.864
-    # / 0.875 (README "What make demo does").
+    # keeping whiten_dims principal directions (0: all); saved as eval/whitening.npz, which
+    # LoopDetector.from_checkpoint then uses. -0.25, chosen on the validation town 01 (0.853
+    # max F1 against 0.823 with -0.5 and 0.812 without; the second seed 0.829 / 0.823 /
+    # 0.792), gave the demo checkpoint 0.833 / 0.922 / 0.887 on towns 02 / 08 / 09 against
+    # 0.768 / 0.864 / 0.875 (README "What make demo does"). The paper-size recipes inherit
+    # it, not measured there (kitti_bev.py sets its own).
     e.whiten_power = -0.25
     e.whiten_dims = 0
     return e
