@@ -307,23 +307,21 @@ class LoopDetector:
 def saved_threshold(workdir, whitened: bool = False) -> float | None:
     """The full descriptor's max-F1 threshold in `workdir/eval/results.json`, if evaluated
     (`whitened`: its "+ whitening" row's)."""
-    file = Path(workdir) / "eval" / "results.json"
-    if not file.is_file():
-        return None
+    results = _saved_results(workdir)
     try:
-        results = json.loads(file.read_text())
         primary = results["primary"] + (WHITENED_ROW if whitened else "")
         values = [
             r["threshold_at_max_f1"]
             for r in results["methods"][primary].values()
             if r.get("threshold_at_max_f1") is not None
         ]
-    except (KeyError, TypeError, json.JSONDecodeError):
+    except (KeyError, TypeError):
         return None
     return float(np.mean(values)) if values else None
 
 
 def _saved_results(workdir) -> dict:
+    """`workdir/eval/results.json`, or {} when there is none or it is unreadable."""
     file = Path(workdir) / "eval" / "results.json"
     try:
         return json.loads(file.read_text()) if file.is_file() else {}

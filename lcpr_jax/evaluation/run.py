@@ -100,11 +100,12 @@ def _score_scan_context(caches: dict, sets: list[EvalSet], protocol: str, e) -> 
     return out
 
 
-def _fit_whitening(config, forward, variables, caches: dict, progress: bool):
+def _fit_whitening(config, forward, variables, caches: dict, embedded: dict, progress: bool):
     """The primary descriptor's Whitening fitted on data.train_sequences (eval.whiten_power,
     eval.whiten_dims), or None with a note when the config names no training sequence or
     they cannot be read.
-    `caches`: sequences already open (tests inject theirs); the rest are opened here."""
+    `caches`: sequences already open (tests inject theirs); the rest are opened here.
+    `embedded`: {sequence: [N, D]} primary descriptors already computed (not redone)."""
     from lcpr_jax.data.pipeline import ensure_caches
     from lcpr_jax.multihost import main_first
     from lcpr_jax.retrieval.whitening import fit_whitening
@@ -114,7 +115,8 @@ def _fit_whitening(config, forward, variables, caches: dict, progress: bool):
         print("note: eval.whiten_power is set but data.train_sequences is empty", file=sys.stderr)
         return None
     _say(f"fitting the whitening on {', '.join(names)}", progress)
-    missing = [n for n in names if n not in caches]
+    to_embed = [n for n in names if n not in embedded]
+    missing = [n for n in to_embed if n not in caches]
     try:
         opened = (
             main_first("whiten-caches", lambda: ensure_caches(config.data, missing))
@@ -126,19 +128,16 @@ def _fit_whitening(config, forward, variables, caches: dict, progress: bool):
         # are still worth having.
         print(f"note: no '{WHITENED_ROW.strip()}' row: {err}", file=sys.stderr)
         return None
-    train_caches = {
-        **{n: caches[n] for n in names if n in caches},
-        **dict(zip(missing, opened, strict=True)),
-    }
+    train_caches = {**caches, **dict(zip(missing, opened, strict=True))}
     descs = _embed_all(
         forward,
         variables,
-        {n: train_caches[n] for n in names},
+        {n: train_caches[n] for n in to_embed},
         config.data,
         config.eval.batch_size,
         progress,
     )
-    train = np.concatenate([d["full"] for d in descs.values()])
+    train = np.concatenate([embedded[n] if n in embedded else descs[n]["full"] for n in names])
     e = config.eval
     return fit_whitening(train, float(e.whiten_power), int(e.get("whiten_dims", 0)))
 
@@ -270,7 +269,7 @@ def evaluate(
     scores[primary] = _score(descs_primary, caches, sets, protocol, e)
     whitening = None
     if float(e.get("whiten_power", 0.0)) != 0.0:
-        whitening = _fit_whitening(config, forward, variables, caches, progress)
+        whitening = _fit_whitening(config, forward, variables, caches, descs_primary, progress)
     if whitening is not None:
         white = {n: whitening(d) for n, d in descs_primary.items()}
         scores[primary + WHITENED_ROW] = _score(white, caches, sets, protocol, e)

@@ -223,3 +223,36 @@ def test_whitening_row_file_and_what_the_loop_detector_reads(tmp_path):
         saved_whitening(workdir, "latest")
     with pytest.raises(ConfigError, match="no whitening was fitted"):
         saved_whitening(tmp_path / "elsewhere", "best")
+
+
+def test_whitening_reuses_an_evaluated_training_sequence(tmp_path):
+    from lcpr_jax.embed import embed_sequence
+    from lcpr_jax.evaluation.loop_detector import saved_whitening
+    from lcpr_jax.retrieval.whitening import fit_whitening
+
+    config = get_config("tiny")
+    config.eval.min_gap = 8
+    config.eval.whiten_power = -0.25
+    config.data.train_sequences = ("01",)  # evaluated too: its descriptors are not redone
+    cache = _tiny_cache(tmp_path, config)
+    model = ToyNet()
+    h, w = config.data.image_size
+    frame = (np.zeros((1, h, w, 3), np.float32), np.ones((1, config.data.num_points, 3)))
+    variables = model.init(jax.random.key(1), *frame)
+    _save_best(tmp_path / "run", config, variables)
+    results = evaluate(
+        config,
+        tmp_path / "run",
+        "best",
+        caches={"01": cache},
+        scan_context=False,
+        progress=False,
+        model=model,
+    )
+    assert results["whitening"]["fitted_on"] == ["01"] and results["whitening"]["frames"] == 64
+    desc = embed_sequence(model, variables, cache, config.data, 16, False)
+    np.testing.assert_allclose(
+        saved_whitening(tmp_path / "run", "best")(desc),
+        fit_whitening(desc, -0.25)(desc),
+        atol=1e-5,
+    )
