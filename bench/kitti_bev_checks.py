@@ -94,6 +94,13 @@ def point_branch(args) -> None:
     )
 
 
+def _load_checkpoint(workdir: Path, which: str):
+    """(config, variables) of `which`: best, latest, or a step of WORKDIR/checkpoints."""
+    from lcpr_jax.runs.checkpoints import LATEST_DIR, load_variables
+
+    return load_variables(workdir, str(workdir / LATEST_DIR / which) if which.isdigit() else which)
+
+
 def _descriptors(model, variables, cache, data_config, train: bool, batch: int, seed: int):
     import jax
     import jax.numpy as jnp
@@ -181,14 +188,14 @@ def checkpoints(args) -> None:
     from lcpr_jax.evaluation.run import _network_forward
     from lcpr_jax.models import build_model
     from lcpr_jax.retrieval import metrics
-    from lcpr_jax.runs.checkpoints import LATEST_DIR, load_variables
+    from lcpr_jax.runs.average import kept_steps
     from lcpr_jax.runs.config_store import read_config
     from lcpr_jax.train.metrics_log import read_metrics
 
     logging.set_verbosity(logging.ERROR)  # Orbax notes on every restore
     workdir = Path(args.workdir)
     config = read_config(workdir)
-    steps = sorted(int(p.name) for p in (workdir / LATEST_DIR).iterdir() if p.name.isdigit())
+    steps = kept_steps(workdir)
     val = {r["step"]: r["val_max_f1"] for r in read_metrics(workdir) if "val_max_f1" in r}
     model = build_model(config.model)
     forward = _network_forward(model, False)
@@ -196,7 +203,7 @@ def checkpoints(args) -> None:
     e = config.eval
     rows = []
     for step in steps:
-        _, variables = load_variables(workdir, str(workdir / LATEST_DIR / str(step)))
+        _, variables = _load_checkpoint(workdir, str(step))
         row = {"step": step, "val_max_f1": val.get(step)}
         for seq, cache in caches.items():
             t0 = time.time()
@@ -248,13 +255,11 @@ def mistakes(args) -> None:
     from lcpr_jax.models import build_model
     from lcpr_jax.retrieval import metrics
     from lcpr_jax.retrieval.search import loop_top_k
-    from lcpr_jax.runs.checkpoints import LATEST_DIR, load_variables
 
     logging.set_verbosity(logging.ERROR)  # Orbax notes on every restore
     workdir = Path(args.workdir)
     step = args.checkpoint
-    path = workdir / LATEST_DIR / step if step.isdigit() else None
-    config, variables = load_variables(workdir, str(path) if path else step)
+    config, variables = _load_checkpoint(workdir, step)
     e = config.eval
     d_pos, min_gap = float(e.d_pos), int(e.min_gap)
     (cache,) = ensure_caches(config.data, [args.sequence])
@@ -319,7 +324,6 @@ def postprocess(args) -> None:
     from lcpr_jax.retrieval import metrics
     from lcpr_jax.retrieval.whitening import fit_whitening
     from lcpr_jax.runs.average import average_variables
-    from lcpr_jax.runs.checkpoints import LATEST_DIR, load_variables
     from lcpr_jax.runs.config_store import read_config
 
     logging.set_verbosity(logging.ERROR)  # Orbax notes on every restore
@@ -369,8 +373,7 @@ def postprocess(args) -> None:
 
     rows, descs_all, loaded = {}, [], []
     for step in args.checkpoint:
-        path = workdir / LATEST_DIR / step if step.isdigit() else None
-        _, variables = load_variables(workdir, str(path) if path else step)
+        _, variables = _load_checkpoint(workdir, step)
         loaded.append(variables)
         descs_all.append(embed(variables))
         report(step, scored_variants(descs_all[-1]))
