@@ -56,6 +56,9 @@ class LoopDetector:
     so `add` answers for frame len(self) - L, L - 1 frames late.
     whitening: a retrieval.whitening.Whitening applied to every descriptor `describe` makes
     (from_checkpoint(..., whitening=True) loads the one evaluate.py fitted).
+    point_draws K > 1: a frame's descriptor is the normalised mean over K random draws of
+    its scan's points, run as one batch of K (as evaluate.py with eval.point_draws; about
+    K times the point part's work a frame).
     """
 
     def __init__(
@@ -74,10 +77,16 @@ class LoopDetector:
         translation_weight: float = verify.DEFAULT_TRANSLATION_WEIGHT,
         min_constraint: float | None = verify.DEFAULT_MIN_CONSTRAINT,
         whitening=None,
+        point_draws: int = 1,
     ):
         from lcpr_jax.embed import BranchParallelForward, make_forward
 
         self.whitening = whitening
+        if isinstance(point_draws, bool) or not isinstance(point_draws, int) or point_draws < 1:
+            raise ConfigError(
+                f"loop detector point_draws: {point_draws!r}, expected an integer >= 1"
+            )
+        self.point_draws = point_draws
 
         self.verify_top_k = int(verify_top_k)
         self.min_fitness = verify.DEFAULT_FITNESS if min_fitness is None else float(min_fitness)
@@ -111,7 +120,8 @@ class LoopDetector:
     def from_variables(cls, config, variables, threshold=None, min_gap: int = 50, **options):
         """A detector for `config` (model + data sections) and already loaded variables;
         `options`: verify_top_k, min_fitness, sequence_length, voxel, stop_fitness,
-        max_sc_distance, translation_weight, min_constraint (see the class)."""
+        max_sc_distance, translation_weight, min_constraint, whitening, point_draws (see
+        the class)."""
         from lcpr_jax.models import build_model
 
         model = build_model(config.model)
@@ -125,6 +135,7 @@ class LoopDetector:
         threshold=None,
         min_gap: int = 50,
         whitening: bool | None = None,
+        point_draws: int | None = None,
         **options,
     ):
         """Loads `workdir`'s checkpoint (contract: runs.checkpoints.load_variables).
@@ -135,6 +146,8 @@ class LoopDetector:
         the "+ whitening" row's threshold (ConfigError when that evaluation was of another
         checkpoint or fitted none); None (default) does so when there is one for this
         checkpoint; False uses the descriptor as the network gives it.
+        point_draws None: the eval.point_draws evaluate.py used for this checkpoint (its
+        threshold was found with them), else 1.
         """
         from lcpr_jax.runs.checkpoints import load_variables
 
@@ -150,7 +163,17 @@ class LoopDetector:
         )
         if threshold is None:
             threshold = saved_threshold(workdir, whitened=white is not None)
-        return cls.from_variables(config, variables, threshold, min_gap, whitening=white, **options)
+        if point_draws is None:
+            point_draws = saved_point_draws(workdir, which)
+        return cls.from_variables(
+            config,
+            variables,
+            threshold,
+            min_gap,
+            whitening=white,
+            point_draws=point_draws,
+            **options,
+        )
 
     @classmethod
     def from_export(cls, path, threshold=None, min_gap: int = 50, whitening=None):
@@ -196,8 +219,9 @@ class LoopDetector:
         return self._db[: self._count]
 
     def preprocess(self, image, scan):
-        """One frame -> network inputs `[1, H, W, 3]`, `[1, P, 3]`, exactly as the cache is
-        made; the images are None for a model that reads none (`image` is then not looked at)."""
+        """One frame -> network inputs `[K, H, W, 3]`, `[K, P, 3]` (K = point_draws: the
+        same image, K draws of the points), made as the cache is; the images are None for a
+        model that reads none (`image` is then not looked at)."""
         d = self.data_config
         if image is None and self._reads_images:
             raise DataError(
@@ -215,34 +239,47 @@ class LoopDetector:
         scan = np.asarray(scan)
         if scan.ndim != 2 or scan.shape[1] < 3:
             raise DataError(f"loop detector scan: shape {scan.shape}, expected [n, >=3] metres")
+        # Draw 0 is the one a detector of a single draw takes: same scan, same descriptor.
+        seeds = [RESAMPLE_SEED] + [[RESAMPLE_SEED, k] for k in range(1, self.point_draws)]
         try:
-            points = resample_points(
-                scan,
-                d.num_points,
-                np.random.default_rng(RESAMPLE_SEED),
-                max_range=d.get("max_range", 0.0),
-                ground_normalise=d.get("ground_normalise", False),
+            points = np.stack(
+                [
+                    resample_points(
+                        scan,
+                        d.num_points,
+                        np.random.default_rng(seed),
+                        max_range=d.get("max_range", 0.0),
+                        ground_normalise=d.get("ground_normalise", False),
+                    )
+                    for seed in seeds
+                ]
             )
         except ValueError as err:
             raise DataError(f"loop detector scan: {err}") from err
         if image is None:
-            return model_inputs(None, points[None], d.point_scale)
+            return model_inputs(None, points, d.point_scale)
         resized = resize_image(image, tuple(d.image_size))
-        return model_inputs(resized[None], points[None], d.point_scale)
+        return model_inputs(np.repeat(resized[None], len(seeds), axis=0), points, d.point_scale)
 
     def lidar_extras(self, scan) -> dict:
-        """{"range_images": float32 `[1, H, W]`} of the full scan when data.range_image asks
-        (as the cache stores them for training), else {}."""
+        """{"range_images": float32 `[K, H, W]`} of the full scan (the same for each of the
+        K = point_draws rows) when data.range_image asks (as the cache stores them for
+        training), else {}."""
         if self._range_params is None:
             return {}
-        return {"range_images": project(np.asarray(scan, np.float32), **self._range_params)[None]}
+        image = project(np.asarray(scan, np.float32), **self._range_params)
+        return {"range_images": np.repeat(image[None], self.point_draws, axis=0)}
 
     def describe(self, image, scan) -> np.ndarray:
         """float32 `[D]` descriptor of one frame (not added to the database), whitened
         when the detector has a whitening."""
         images, points = self.preprocess(image, scan)
-        out = self._forward(self._variables, images, points, **self.lidar_extras(scan))
-        descriptor = np.asarray(out)[0].astype(np.float32)
+        out = np.asarray(self._forward(self._variables, images, points, **self.lidar_extras(scan)))
+        if len(out) == 1:
+            descriptor = out[0].astype(np.float32)
+        else:  # the mean of the draws, back on the unit sphere (point_draws.average)
+            mean = out.astype(np.float64).mean(axis=0)
+            descriptor = (mean / max(float(np.linalg.norm(mean)), 1e-12)).astype(np.float32)
         return descriptor if self.whitening is None else self.whitening(descriptor)
 
     def search(self, descriptor, num_frames: int | None = None) -> Match | None:
@@ -327,6 +364,15 @@ def _saved_results(workdir) -> dict:
         return json.loads(file.read_text()) if file.is_file() else {}
     except json.JSONDecodeError:
         return {}
+
+
+def saved_point_draws(workdir, which: str) -> int:
+    """The eval.point_draws evaluate.py used for checkpoint `which` of `workdir` (1 when
+    it evaluated another checkpoint, or none)."""
+    results = _saved_results(workdir)
+    if str(results.get("checkpoint")) != str(which):
+        return 1
+    return int(results.get("point_draws", 1))
 
 
 def has_saved_whitening(workdir, which: str) -> bool:

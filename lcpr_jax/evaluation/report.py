@@ -56,6 +56,12 @@ def markdown_table(results: dict) -> str:
         lines[-1] += f", min_gap = {results.get('min_gap')} frames"
     if counts:
         lines[-1] += f"; {counts}."
+    draws = int(results.get("point_draws", 1))
+    if draws > 1:
+        lines += [
+            f"Network rows: each frame's descriptor is the mean of {draws} random draws of "
+            "its points (eval.point_draws); Scan Context reads the first."
+        ]
     return "\n".join(lines) + "\n"
 
 

@@ -54,16 +54,25 @@ def random_variables(model, data_config, seed: int) -> dict:
     return init(jax.random.key(seed), images, points)
 
 
-def _embed_all(forward, variables, caches: dict, data_config, batch_size, progress) -> dict:
-    """{sequence: {"full" | branch: float32 [N, D]}}."""
+def _embed_all(
+    forward, variables, caches: dict, data_config, batch_size, progress, draws=()
+) -> dict:
+    """{sequence: {"full" | branch: float32 [N, D]}}; with `draws` (point_draws.open_draws
+    of the same sequences) each descriptor is the normalised mean over `caches` and them."""
     from lcpr_jax.embed import embed_sequence
+    from lcpr_jax.evaluation.point_draws import average
 
-    return {
-        name: embed_sequence(
-            None, variables, cache, data_config, batch_size, progress, forward=forward
-        )
-        for name, cache in caches.items()
-    }
+    per_draw = [
+        {
+            name: embed_sequence(
+                None, variables, cache, data_config, batch_size, progress, forward=forward
+            )
+            for name, cache in draw.items()
+            if name in caches
+        }
+        for draw in (caches, *draws)
+    ]
+    return per_draw[0] if len(per_draw) == 1 else average(per_draw)
 
 
 def _score(descs: dict, caches: dict, sets: list[EvalSet], protocol: str, e) -> dict:
@@ -100,13 +109,17 @@ def _score_scan_context(caches: dict, sets: list[EvalSet], protocol: str, e) -> 
     return out
 
 
-def _fit_whitening(config, forward, variables, caches: dict, embedded: dict, progress: bool):
+def _fit_whitening(
+    config, forward, variables, caches: dict, embedded: dict, progress: bool, draws: int = 1
+):
     """The primary descriptor's Whitening fitted on data.train_sequences (eval.whiten_power,
     eval.whiten_dims), or None with a note when the config names no training sequence or
     they cannot be read.
     `caches`: sequences already open (tests inject theirs); the rest are opened here.
-    `embedded`: {sequence: [N, D]} primary descriptors already computed (not redone)."""
+    `embedded`: {sequence: [N, D]} primary descriptors already computed (not redone).
+    `draws`: eval.point_draws, so that the whitening is fitted on the descriptors it whitens."""
     from lcpr_jax.data.pipeline import ensure_caches
+    from lcpr_jax.evaluation.point_draws import open_draws
     from lcpr_jax.multihost import main_first
     from lcpr_jax.retrieval.whitening import fit_whitening
 
@@ -123,6 +136,7 @@ def _fit_whitening(config, forward, variables, caches: dict, embedded: dict, pro
             if missing
             else []
         )
+        extra_draws = open_draws(config.data, to_embed, draws)
     except DataError as err:
         # Evaluating on other data (its recipe's training sequences absent): the other rows
         # are still worth having.
@@ -136,6 +150,7 @@ def _fit_whitening(config, forward, variables, caches: dict, embedded: dict, pro
         config.data,
         config.eval.batch_size,
         progress,
+        extra_draws,
     )
     train = np.concatenate([embedded[n] if n in embedded else descs[n]["full"] for n in names])
     e = config.eval
@@ -207,7 +222,8 @@ def evaluate(
       scan_context, tsne: default config.eval.scan_context / config.eval.tsne.
       branches: add one row per branch of a multi-branch network.
       caches: {sequence: SequenceCache} already opened (tests); default ensure_caches, which
-        prepares (and for the synthetic world generates) what is missing.
+        prepares (and for the synthetic world generates) what is missing. With
+        eval.point_draws > 1 the other draws are opened from config.data all the same.
       model: a Linen module used instead of build_model (tests), for `runs` too.
       out_dir: where results go (default `workdir/eval`), e.g. one folder per dataset when
         a KITTI-trained run is evaluated on other data.
@@ -218,6 +234,7 @@ def evaluate(
     """
     from lcpr_jax.data.pipeline import ensure_caches
     from lcpr_jax.data.range_cache import supplied_extras
+    from lcpr_jax.evaluation.point_draws import open_draws, point_draws
     from lcpr_jax.models import build_model
     from lcpr_jax.models.inputs import check_inputs
     from lcpr_jax.runs.checkpoint_fit import check_variables_fit
@@ -260,16 +277,22 @@ def evaluate(
         opened = main_first("eval-caches", lambda: ensure_caches(config.data, needed))
         caches = dict(zip(needed, opened, strict=True))
     _check_lidar_only(model, caches, config.model)
+    draws = point_draws(e)
+    # Draws 1 .. K-1 of every sequence's points (draw 0: `caches`); network rows average them.
+    extra_draws = open_draws(config.data, needed, draws)
     untrained = random_variables(model, config.data, int(config.seed))
     if checkpoint == "none":
         variables, primary = untrained, f"{base} (untrained)"
-    _say(f"embedding {', '.join(needed)} with {primary}", progress)
-    descs = _embed_all(forward, variables, caches, config.data, e.batch_size, progress)
+    drawn = f" ({draws} draws of the points)" if draws > 1 else ""
+    _say(f"embedding {', '.join(needed)} with {primary}{drawn}", progress)
+    descs = _embed_all(forward, variables, caches, config.data, e.batch_size, progress, extra_draws)
     descs_primary = {n: d["full"] for n, d in descs.items()}
     scores[primary] = _score(descs_primary, caches, sets, protocol, e)
     whitening = None
     if float(e.get("whiten_power", 0.0)) != 0.0:
-        whitening = _fit_whitening(config, forward, variables, caches, descs_primary, progress)
+        whitening = _fit_whitening(
+            config, forward, variables, caches, descs_primary, progress, draws
+        )
     if whitening is not None:
         white = {n: whitening(d) for n, d in descs_primary.items()}
         scores[primary + WHITENED_ROW] = _score(white, caches, sets, protocol, e)
@@ -281,7 +304,9 @@ def evaluate(
             )
     if checkpoint != "none":
         _say("embedding with the untrained network", progress)
-        raw = _embed_all(forward, untrained, caches, config.data, e.batch_size, progress)
+        raw = _embed_all(
+            forward, untrained, caches, config.data, e.batch_size, progress, extra_draws
+        )
         per_seq = {n: d["full"] for n, d in raw.items()}
         scores[f"{base} (untrained)"] = _score(per_seq, caches, sets, protocol, e)
 
@@ -289,15 +314,16 @@ def evaluate(
         label = _run_label(run_config, run_dir, scores, which)
         _say(f"embedding with run {label} ({run_dir})", progress)
         if same_inputs(run_config.data, config.data):
-            run_caches = caches
+            run_caches, run_draws = caches, extra_draws
         else:
             run_caches = dict(zip(needed, ensure_caches(run_config.data, needed), strict=True))
+            run_draws = open_draws(run_config.data, needed, draws)
         run_model = injected if injected is not None else build_model(run_config.model)
         _check_lidar_only(run_model, run_caches, run_config.model)
         check_inputs(run_model, supplied_extras(run_config.data), run_config.model.get("name"))
         run_fwd = _network_forward(run_model, False)
         run_descs = _embed_all(
-            run_fwd, run_variables, run_caches, run_config.data, e.batch_size, progress
+            run_fwd, run_variables, run_caches, run_config.data, e.batch_size, progress, run_draws
         )
         per_seq = {n: d["full"] for n, d in run_descs.items()}
         scores[label] = _score(per_seq, run_caches, sets, protocol, e)
@@ -328,6 +354,7 @@ def evaluate(
         "variant": str(config.get("variant", "")),
         "primary": primary,
         "sequences": [s.name for s in sets],
+        "point_draws": draws,
         "database": {s.name: list(s.database) for s in sets} if protocol == "split" else {},
         "methods": {
             name: {seq: res.to_dict() for seq, res in per_set.items()}
