@@ -1,7 +1,7 @@
 """Time per frame of the online loop detector: preprocess + embed + search a 10 000-frame database.
 
   python bench/bench_loop_detector.py [--variants default paper] [--db 10000] [--frames 10]
-      [--plain]
+      [--plain] [--point-draws 8]
 
 The input is a KITTI-sized frame (1241 x 376 RGB image, 120 000-point scan). The network
 weights are random (timing does not depend on their values), drawn from the shapes of
@@ -69,21 +69,25 @@ def _random_variables(model, data_config, seed=0):
     )
 
 
-def bench(variant: str, db_size: int, frames: int, workdir: str | None, plain: bool) -> dict:
+def bench(
+    variant: str, db_size: int, frames: int, workdir: str | None, plain: bool, draws: int = 1
+) -> dict:
     from configs.default import get_config
     from lcpr_jax.embed import make_forward
-    from lcpr_jax.evaluation.loop_detector import LoopDetector
+    from lcpr_jax.evaluation.loop_detector import LoopDetector, pool_draws
     from lcpr_jax.models import build_model, descriptor_dim
 
     if workdir:
         from lcpr_jax.runs.config_store import read_config
 
-        det = LoopDetector.from_checkpoint(workdir, threshold=None, min_gap=50)
+        det = LoopDetector.from_checkpoint(workdir, threshold=None, min_gap=50, point_draws=draws)
         model_config, config_name = read_config(workdir).model, f"checkpoint {workdir}"
     else:
         config = get_config("" if variant == "default" else variant)
         model = build_model(config.model)
-        det = LoopDetector(model, _random_variables(model, config.data), config.data, None, 50)
+        det = LoopDetector(
+            model, _random_variables(model, config.data), config.data, None, 50, point_draws=draws
+        )
         model_config, config_name = config.model, variant
     dim = descriptor_dim(model_config)
     rng = np.random.default_rng(0)
@@ -119,7 +123,7 @@ def bench(variant: str, db_size: int, frames: int, workdir: str | None, plain: b
         t0 = time.perf_counter()
         images, points = det.preprocess(image, scan)
         t1 = time.perf_counter()
-        desc = np.asarray(jax.block_until_ready(det._forward(det._variables, images, points)))[0]
+        desc = pool_draws(jax.block_until_ready(det._forward(det._variables, images, points)))
         t2 = time.perf_counter()
         det.add_descriptor(desc)
         t3 = time.perf_counter()
@@ -138,6 +142,7 @@ def bench(variant: str, db_size: int, frames: int, workdir: str | None, plain: b
         "descriptor_dim": dim,
         "database": db_size,
         "frames": frames,
+        "point_draws": draws,
         "forward": type(det._forward).__name__,
         "compile_s": round(compile_s, 2),
         "preprocess_ms": round(ms(pre), 2),
@@ -171,19 +176,30 @@ def main():
         action="store_true",
         help="also time the one-executable forward after each frame (embed_plain_ms)",
     )
+    parser.add_argument(
+        "--point-draws",
+        type=int,
+        default=1,
+        help="describe each frame by the mean of K draws of its points, one batch of K "
+        "(eval.point_draws; 8 in the demo and kitti_bev recipes)",
+    )
     args = parser.parse_args()
     import jax
 
-    rows = [bench(v, args.db, args.frames, args.workdir, args.plain) for v in args.variants]
+    rows = [
+        bench(v, args.db, args.frames, args.workdir, args.plain, args.point_draws)
+        for v in args.variants
+    ]
     print(f"loop detector per frame, {jax.devices()[0].platform}, database {args.db} frames")
     print(
-        "| config | D | preprocess ms | embed ms | search ms | total ms | min total ms "
+        "| config | draws | D | preprocess ms | embed ms | search ms | total ms | min total ms "
         "| min CPU ms | load | compile s |"
     )
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
         print(
-            f"| {r['config']} | {r['descriptor_dim']} | {r['preprocess_ms']} | {r['embed_ms']} "
+            f"| {r['config']} | {r['point_draws']} | {r['descriptor_dim']} "
+            f"| {r['preprocess_ms']} | {r['embed_ms']} "
             f"| {r['search_ms']} | {r['total_ms']} | {r['total_min_ms']} | {r['cpu_min_ms']} "
             f"| {r['load']} | {r['compile_s']} |"
         )

@@ -110,6 +110,9 @@ def get_config(variant: str = ""):
     # registering the top 3 of the ~960 evaluation queries costs a few minutes.
     config.eval.verify_top_k = 3 if size != "tiny" else 0
     config.eval.min_gap = 50 if size != "tiny" else 10
+    # One draw of each frame's points: the README's table was measured so, and the demo's
+    # 8 draws (configs/default.py) were not tried on it; --config.eval.point_draws=8 to.
+    config.eval.point_draws = 1
 
     b = ml_collections.ConfigDict()
     # Table columns: (name, protocol, towns); a town is (sequence,) for loop, and

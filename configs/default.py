@@ -458,8 +458,12 @@ def _eval_config() -> ml_collections.ConfigDict:
     e.whiten_dims = 0
     # Each network row describes a frame by the mean descriptor of point_draws random draws
     # of its scan's points (evaluation/point_draws.py; draw k is the cache of data.seed + k,
-    # prepared beside the first). 1: the cache's one draw, as training sees it.
-    e.point_draws = 1
+    # prepared beside the first; 1: the cache's one draw, as training sees it). 8, chosen
+    # on the validation town 01: whitened max F1 0.853 / 0.897 / 0.912 with 1 / 4 / 8 draws
+    # (the second seed 0.829 / 0.870 / 0.892); town 02 0.833 -> 0.929 (0.833 -> 0.878).
+    # The evaluation embeds every frame 8 times (README "What make demo does"); the
+    # paper-size recipes inherit it, not measured there (kitti_bev.py measured its own).
+    e.point_draws = 8
     return e
 
 
@@ -495,6 +499,7 @@ def get_config(variant: str = "") -> ml_collections.ConfigDict:
         config.eval.sequences = ("01",)
         config.eval.verify_top_k = 0  # tests and smoke runs: registration costs seconds
         config.eval.whiten_power = 0.0  # and embedding the training sequences again too
+        config.eval.point_draws = 1  # and every sequence 8 times
     for name in ablations:
         config.model.update(ABLATIONS[name])
     for name in baselines:

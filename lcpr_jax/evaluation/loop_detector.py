@@ -274,12 +274,8 @@ class LoopDetector:
         """float32 `[D]` descriptor of one frame (not added to the database), whitened
         when the detector has a whitening."""
         images, points = self.preprocess(image, scan)
-        out = np.asarray(self._forward(self._variables, images, points, **self.lidar_extras(scan)))
-        if len(out) == 1:
-            descriptor = out[0].astype(np.float32)
-        else:  # the mean of the draws, back on the unit sphere (point_draws.average)
-            mean = out.astype(np.float64).mean(axis=0)
-            descriptor = (mean / max(float(np.linalg.norm(mean)), 1e-12)).astype(np.float32)
+        out = self._forward(self._variables, images, points, **self.lidar_extras(scan))
+        descriptor = pool_draws(out)
         return descriptor if self.whitening is None else self.whitening(descriptor)
 
     def search(self, descriptor, num_frames: int | None = None) -> Match | None:
@@ -339,6 +335,16 @@ class LoopDetector:
           scan: `[n, >=3]` x, y, z (then any extra columns) in metres, sensor frame.
         """
         return self.add_descriptor(self.describe(image, scan), scan)
+
+
+def pool_draws(rows) -> np.ndarray:
+    """float32 `[D]`: the one row of a frame's forward, or the normalised mean of its
+    point draws' rows (as evaluation/point_draws.average pools a cache's)."""
+    rows = np.asarray(rows)
+    if len(rows) == 1:
+        return rows[0].astype(np.float32)
+    mean = rows.astype(np.float64).mean(axis=0)
+    return (mean / max(float(np.linalg.norm(mean)), 1e-12)).astype(np.float32)
 
 
 def saved_threshold(workdir, whitened: bool = False) -> float | None:
