@@ -6,7 +6,7 @@ real scans lifted into point clouds, real poses, real revisits; read its README)
   python $BEV/to_generic.py 05 data/kitti-bev && python $BEV/to_generic.py 06 data/kitti-bev
   python -m lcpr_jax.data.split_generic --root data/kitti-bev --sequence 05 --at 0.8
   python train.py --config configs/kitti_bev.py:lidar_only --workdir runs/kitti_bev
-  python evaluate.py --workdir runs/kitti_bev --checkpoint latest --config.eval.verify_top_k=0
+  python evaluate.py --workdir runs/kitti_bev --checkpoint latest
 
 `split_generic` writes 05-train (the first 80 % of 05's frames) and 05-val (the rest) beside
 05, pointing at 05's scans (no copy). The sequences are LiDAR-only (no image column), so only
@@ -19,7 +19,7 @@ The untrained network and Scan Context: `evaluate.py --workdir DIR --checkpoint 
 geometry"); `+unseen_val` trains on 05-train-x25 instead (05-train without its frames within
 25 m of a 05-val frame; the split command is above get_config). pointnetvlad costs about
 7 CPU-s a step here (LCPR lidar_only about 1): 500 steps are over an hour of 2 cores.
-`verify_top_k=0` skips the "+ verification" rows
+`--config.eval.verify_top_k=0` skips the "+ verification" rows
 (registering every query's candidates: about 40 s on 2 idle cores, over 15 minutes on busy ones).
 The sim-to-real row: `python bench/kitti_bev_checks.py point-branch --demo runs/demo
 --out runs/kb_sim2real`, then `evaluate.py --workdir runs/kb_sim2real --config
