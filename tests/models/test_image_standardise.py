@@ -18,14 +18,18 @@ def test_each_image_and_channel_gets_mean_zero_std_one():
     np.testing.assert_allclose(out.std(axis=(1, 2)), 1.0, atol=1e-4)
 
 
-def _descriptors(standardise: bool, images, points):
+def _descriptors(standardise: bool, images, points, variables=None):
+    """Descriptors of the tiny network (eval mode: frames independent), one compiled call;
+    with `variables` None it initialises them (standardising adds no parameter, so the
+    variables of one setting serve the other). Returns (descriptors, variables)."""
     config = default.get_config("tiny")
     config.model.image_standardise = standardise
     model = build_model(config.model)
-    variables = state.init_variables(
-        model, jax.random.PRNGKey(0), config.data.image_size, config.data.num_points
-    )
-    return np.asarray(model.apply(variables, images, points))
+    if variables is None:
+        variables = state.init_variables(
+            model, jax.random.PRNGKey(0), config.data.image_size, config.data.num_points
+        )
+    return np.asarray(jax.jit(model.apply)(variables, images, points)), variables
 
 
 def test_descriptor_ignores_a_change_of_exposure_only_when_standardising():
@@ -36,7 +40,9 @@ def test_descriptor_ignores_a_change_of_exposure_only_when_standardising():
     points = rng.normal(0, 0.2, size=(2, config.data.num_points, 3)).astype(np.float32)
     # Dusk: darker, with another white balance (a gain and an offset per channel).
     dusk = images * np.float32([0.4, 0.5, 0.7]) - np.float32([0.6, 0.5, 0.3])
-    same = _descriptors(True, images, points), _descriptors(True, dusk, points)
-    np.testing.assert_allclose(same[0], same[1], atol=1e-3)  # float32 rounding only
-    moved = _descriptors(False, images, points), _descriptors(False, dusk, points)
-    assert np.abs(moved[0] - moved[1]).max() > 1e-2
+    # Both exposures in one batch: rows 0-1 by day, 2-3 at dusk, the same points.
+    both, twice = np.concatenate([images, dusk]), np.concatenate([points, points])
+    same, variables = _descriptors(True, both, twice)
+    np.testing.assert_allclose(same[:2], same[2:], atol=1e-3)  # float32 rounding only
+    moved, _ = _descriptors(False, both, twice, variables)
+    assert np.abs(moved[:2] - moved[2:]).max() > 1e-2
