@@ -111,9 +111,16 @@ def test_lcpr_descriptor_and_branches_is_its_descriptor_and_its_branches():
     h, w = config.data.image_size
     images = rng.uniform(size=(2, h, w, 3)).astype(np.float32)
     points = rng.normal(0, 0.2, size=(2, config.data.num_points, 3)).astype(np.float32)
-    fused, parts = model.apply(variables, images, points, method="descriptor_and_branches")
-    np.testing.assert_allclose(fused, model.apply(variables, images, points), atol=1e-6)
-    apart = model.apply(variables, images, points, method="branch_descriptors")
+
+    @jax.jit  # all three in one compiled call: op by op, the tiny network takes half a minute
+    def three_ways(variables, images, points):
+        both = model.apply(variables, images, points, method="descriptor_and_branches")
+        alone = model.apply(variables, images, points)
+        apart = model.apply(variables, images, points, method="branch_descriptors")
+        return both, alone, apart
+
+    (fused, parts), alone, apart = three_ways(variables, images, points)
+    np.testing.assert_allclose(fused, alone, atol=1e-6)
     assert sorted(parts) == ["fusion", "image", "points"]
     for name in parts:
         np.testing.assert_allclose(parts[name], apart[name], atol=1e-6)
