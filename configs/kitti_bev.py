@@ -46,12 +46,13 @@ mean of 8 draws of its points (eval.point_draws) and the `+ whitening` row (eval
   bash scripts/with_jemalloc.sh python train.py --config configs/kitti_bev.py:lidar_only+long \
       --workdir runs/kitti_bev_long
   python evaluate.py --workdir runs/kitti_bev_long --checkpoint latest --config configs/kitti_bev.py
-Two seeds: 0.962 and 0.953 max F1 on 06 whitened (0.945 / 0.943 raw; one draw: 0.930 / 0.918
-whitened) against Scan Context's 0.953: on par, not ahead; Recall@1 0.981 / 0.993 against its
-0.967. With one draw, averaging the last three checkpoints (`python -m lcpr_jax.runs.average
---workdir DIR --last 3 --out DIR_avg`) helped (0.937 / 0.919 whitened); with 8 draws it does
-not (0.942 / 0.953). The false positives lie 5-50 m from the query as often as farther, which
-is why d_neg is 10 m there (README "Real KITTI geometry").
+Three seeds: 0.962, 0.953 and 0.950 max F1 on 06 whitened (0.945 / 0.943 / 0.919 raw; one
+draw: 0.930 / 0.918 / 0.938 whitened) against Scan Context's 0.953: on par, not ahead;
+Recall@1 0.981 / 0.993 / 0.981 against its 0.967. With one draw, averaging the last three
+checkpoints (`python -m lcpr_jax.runs.average --workdir DIR --last 3 --out DIR_avg`) helped
+(0.937 / 0.919 whitened); with 8 draws it does not (0.942 / 0.953). The false positives lie
+5-50 m from the query as often as farther, which is why d_neg is 10 m there (README "Real
+KITTI geometry").
 (jemalloc: the system malloc spent ~30 % of the CPU time in the kernel here; README "Real
 KITTI geometry" has the shorter runs and their figures). A cosine decay of the learning rate
 (`--config.train.schedule=cosine`) was no better: 0.899 and 0.844 over two seeds; nor
@@ -126,9 +127,9 @@ def get_config(variant: str = ""):
     # Each frame described by the mean of 8 draws of its points (evaluation/point_draws.py):
     # one draw keeps 4096 of a cloud's ~4,500-5,200 points, and which ones moved a network's
     # 06 max F1 by up to 0.02 (0.930-0.937 whitened over four draws). With 8 draws the long
-    # run's last checkpoint scores 0.962 / 0.953 whitened for two seeds (one draw: 0.930 /
-    # 0.918). 05-val cannot choose the count (60 queries: 0.93-0.98 with 1 or 8), so this
-    # is not its choice; the tiny smoke runs take one draw.
+    # run's last checkpoint scores 0.962 / 0.953 / 0.950 whitened for three seeds (one draw:
+    # 0.930 / 0.918 / 0.938). 05-val cannot choose the count (60 queries: 0.93-0.98 with 1
+    # or 8), so this is not its choice; the tiny smoke runs take one draw.
     config.eval.point_draws = 8 if "tiny" not in parts else 1
     # Full whitening, chosen on 05-val: with one draw it preferred -0.5 in all ten rows scored
     # (the long run's steps 3000-3900 and their average, two seeds); with 8 draws -0.5 and
