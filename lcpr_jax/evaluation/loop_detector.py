@@ -12,6 +12,7 @@ from lcpr_jax.data.preprocess import RESAMPLE_SEED, model_inputs, resample_point
 from lcpr_jax.data.range_cache import range_image_params, supplied_extras
 from lcpr_jax.errors import ConfigError, DataError
 from lcpr_jax.evaluation import verify
+from lcpr_jax.evaluation.point_draws import checked_draws, normalised_mean
 from lcpr_jax.evaluation.pose_graph import Loop
 from lcpr_jax.models.inputs import (
     RANGE_IMAGES,
@@ -82,11 +83,7 @@ class LoopDetector:
         from lcpr_jax.embed import BranchParallelForward, make_forward
 
         self.whitening = whitening
-        if isinstance(point_draws, bool) or not isinstance(point_draws, int) or point_draws < 1:
-            raise ConfigError(
-                f"loop detector point_draws: {point_draws!r}, expected an integer >= 1"
-            )
-        self.point_draws = point_draws
+        self.point_draws = checked_draws(point_draws, "loop detector point_draws")
 
         self.verify_top_k = int(verify_top_k)
         self.min_fitness = verify.DEFAULT_FITNESS if min_fitness is None else float(min_fitness)
@@ -338,13 +335,10 @@ class LoopDetector:
 
 
 def pool_draws(rows) -> np.ndarray:
-    """float32 `[D]`: the one row of a frame's forward, or the normalised mean of its
-    point draws' rows (as evaluation/point_draws.average pools a cache's)."""
+    """float32 `[D]`: the one row of a frame's forward (as it is: one draw's descriptor), or
+    the normalised mean of its point draws' rows, as evaluate.py pools a cache's."""
     rows = np.asarray(rows)
-    if len(rows) == 1:
-        return rows[0].astype(np.float32)
-    mean = rows.astype(np.float64).mean(axis=0)
-    return (mean / max(float(np.linalg.norm(mean)), 1e-12)).astype(np.float32)
+    return rows[0].astype(np.float32) if len(rows) == 1 else normalised_mean(rows)
 
 
 def saved_threshold(workdir, whitened: bool = False) -> float | None:

@@ -19,10 +19,23 @@ from lcpr_jax.errors import ConfigError
 
 def point_draws(eval_config) -> int:
     """eval.point_draws (1 when unset); ConfigError when it is not a positive integer."""
-    draws = eval_config.get("point_draws", 1)
+    return checked_draws(eval_config.get("point_draws", 1), "eval.point_draws")
+
+
+def checked_draws(draws, name: str) -> int:
+    """`draws` when it is an integer >= 1, else ConfigError naming `name`."""
     if isinstance(draws, bool) or not isinstance(draws, int) or draws < 1:
-        raise ConfigError(f"eval.point_draws: {draws!r}, expected an integer >= 1")
+        raise ConfigError(f"{name}: {draws!r}, expected an integer >= 1")
     return draws
+
+
+def normalised_mean(rows) -> np.ndarray:
+    """float32: the mean over axis 0 of `rows` (one descriptor set a draw), L2-normalised
+    along the last axis (the network's descriptors are unit vectors; so is their mean,
+    rescaled)."""
+    mean = np.mean(np.asarray(rows), axis=0, dtype=np.float64)
+    norm = np.linalg.norm(mean, axis=-1, keepdims=True)
+    return (mean / np.maximum(norm, 1e-12)).astype(np.float32)
 
 
 def draw_data_config(data_config, k: int):
@@ -48,14 +61,8 @@ def open_draws(data_config, names, draws: int) -> list[dict]:
 
 
 def average(per_draw: list[dict]) -> dict:
-    """{sequence: {key: [N, D]}}: each descriptor's mean over the draws, L2-normalised
-    (the network's descriptors are unit vectors; so is their mean, rescaled)."""
-    first = per_draw[0]
-    out = {}
-    for name, keys in first.items():
-        out[name] = {}
-        for key in keys:
-            mean = np.mean([d[name][key] for d in per_draw], axis=0, dtype=np.float64)
-            norm = np.linalg.norm(mean, axis=-1, keepdims=True)
-            out[name][key] = (mean / np.maximum(norm, 1e-12)).astype(np.float32)
-    return out
+    """{sequence: {key: [N, D]}}: each descriptor's normalised mean over the draws."""
+    return {
+        name: {key: normalised_mean([d[name][key] for d in per_draw]) for key in keys}
+        for name, keys in per_draw[0].items()
+    }
