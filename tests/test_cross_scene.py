@@ -159,6 +159,22 @@ def test_targets_use_the_means():
     assert lines[1] == "fused mean >= pointnetvlad on 0 of 2 columns: not met"
 
 
+def test_whitened_rows_are_compared_with_whitened_rows():
+    results = _fake_results()
+    for res in (*results["same"][:1], *results["winter"]):
+        m = res["methods"]
+        for row, lift in (("LCPR", 0.15), ("pointnetvlad", 0.0)):
+            m[row + " + whitening"] = {s: _metrics(r["max_f1"] + lift) for s, r in m[row].items()}
+    bench = bt.merge(_columns(), results)
+    # Post-processed rows are no rivals of the raw LCPR row, and the raw targets stay.
+    assert bt.learned_baselines(bench) == ["pointnetvlad"]
+    lines = bt.targets(bench)
+    assert lines[1] == "fused mean >= pointnetvlad on 1 of 2 columns: met"
+    # Whitened LCPR (0.95, 0.85) against whitened pointnetvlad (0.8, 0.9).
+    assert lines[2] == ("LCPR + whitening mean >= pointnetvlad + whitening on 1 of 2 columns: met")
+    assert len(lines) == 3
+
+
 def test_markdown_shows_mean_and_spread_the_rule_and_the_budget():
     bench = bt.merge(_columns(), _fake_results())
     bench["wall_time_s"] = 120.0

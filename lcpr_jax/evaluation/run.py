@@ -110,10 +110,10 @@ def _score_scan_context(caches: dict, sets: list[EvalSet], protocol: str, e) -> 
 
 
 def _fit_whitening(
-    config, forward, variables, caches: dict, embedded: dict, progress: bool, draws: int = 1
+    data_config, e, forward, variables, caches: dict, embedded: dict, progress: bool, draws: int = 1
 ):
-    """The primary descriptor's Whitening fitted on data.train_sequences (eval.whiten_power,
-    eval.whiten_dims), or None with a note when the config names no training sequence or
+    """A network's Whitening fitted on its data_config.train_sequences (e.whiten_power,
+    e.whiten_dims), or None with a note when the config names no training sequence or
     they cannot be read.
     `caches`: sequences already open (tests inject theirs); the rest are opened here.
     `embedded`: {sequence: [N, D]} primary descriptors already computed (not redone).
@@ -123,7 +123,7 @@ def _fit_whitening(
     from lcpr_jax.multihost import main_first
     from lcpr_jax.retrieval.whitening import fit_whitening
 
-    names = [str(s) for s in config.data.get("train_sequences", ())]
+    names = [str(s) for s in data_config.get("train_sequences", ())]
     if not names:
         print("note: eval.whiten_power is set but data.train_sequences is empty", file=sys.stderr)
         return None
@@ -132,11 +132,11 @@ def _fit_whitening(
     missing = [n for n in to_embed if n not in caches]
     try:
         opened = (
-            main_first("whiten-caches", lambda: ensure_caches(config.data, missing))
+            main_first("whiten-caches", lambda: ensure_caches(data_config, missing))
             if missing
             else []
         )
-        extra_draws = open_draws(config.data, to_embed, draws)
+        extra_draws = open_draws(data_config, to_embed, draws)
     except DataError as err:
         # Evaluating on other data (its recipe's training sequences absent): the other rows
         # are still worth having.
@@ -147,13 +147,12 @@ def _fit_whitening(
         forward,
         variables,
         {n: train_caches[n] for n in to_embed},
-        config.data,
-        config.eval.batch_size,
+        data_config,
+        e.batch_size,
         progress,
         extra_draws,
     )
     train = np.concatenate([embedded[n] if n in embedded else descs[n]["full"] for n in names])
-    e = config.eval
     return fit_whitening(train, float(e.whiten_power), int(e.get("whiten_dims", 0)))
 
 
@@ -208,6 +207,7 @@ def evaluate(
     caches: dict | None = None,
     model=None,
     out_dir: str | os.PathLike | None = None,
+    whitenings: dict | None = None,
 ) -> dict:
     """Evaluates the run in `workdir` (and `runs`) and writes `workdir/eval/`.
 
@@ -227,6 +227,9 @@ def evaluate(
       model: a Linen module used instead of build_model (tests), for `runs` too.
       out_dir: where results go (default `workdir/eval`), e.g. one folder per dataset when
         a KITTI-trained run is evaluated on other data.
+      whitenings: {row name: Whitening or None} fitted by an earlier call on the same runs
+        and checkpoints, reused instead of embedding their training sequences again; this
+        call's fits are added (the cross-scene benchmark passes one dict to all its calls).
     Returns:
       the results dict also written to results.json.
     Raises:
@@ -288,14 +291,28 @@ def evaluate(
     descs = _embed_all(forward, variables, caches, config.data, e.batch_size, progress, extra_draws)
     descs_primary = {n: d["full"] for n, d in descs.items()}
     scores[primary] = _score(descs_primary, caches, sets, protocol, e)
+    fitted = {} if whitenings is None else whitenings
+    whiten = float(e.get("whiten_power", 0.0)) != 0.0
+
+    def add_whitened_row(row, data_config, row_forward, row_variables, row_caches, row_descs):
+        """Scores `row` + WHITENED_ROW: the row's own descriptors whitened by a fit on its
+        own training sequences, so that every network row gets the same post-processing.
+        Returns the Whitening (None: no such row)."""
+        if row not in fitted:
+            fitted[row] = _fit_whitening(
+                data_config, e, row_forward, row_variables, row_caches, row_descs, progress, draws
+            )
+        w = fitted[row]
+        if w is not None:
+            white = {n: w(d) for n, d in row_descs.items()}
+            scores[row + WHITENED_ROW] = _score(white, row_caches, sets, protocol, e)
+        return w
+
     whitening = None
-    if float(e.get("whiten_power", 0.0)) != 0.0:
-        whitening = _fit_whitening(
-            config, forward, variables, caches, descs_primary, progress, draws
+    if whiten:
+        whitening = add_whitened_row(
+            primary, config.data, forward, variables, caches, descs_primary
         )
-    if whitening is not None:
-        white = {n: whitening(d) for n, d in descs_primary.items()}
-        scores[primary + WHITENED_ROW] = _score(white, caches, sets, protocol, e)
     if with_branches:
         for b in model_branches:
             per_seq = {n: d[b] for n, d in descs.items()}
@@ -327,6 +344,8 @@ def evaluate(
         )
         per_seq = {n: d["full"] for n, d in run_descs.items()}
         scores[label] = _score(per_seq, run_caches, sets, protocol, e)
+        if whiten:
+            add_whitened_row(label, run_config.data, run_fwd, run_variables, run_caches, per_seq)
 
     if scan_context:
         _say("Scan Context", progress)

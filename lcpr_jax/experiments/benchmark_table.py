@@ -15,8 +15,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from lcpr_jax.errors import ConfigError
+from lcpr_jax.retrieval.whitening import WHITENED_ROW
 
 PRIMARY = "LCPR"
+# evaluate()'s row of a network's descriptor PCA-whitened (retrieval/whitening.py).
+WHITENED = PRIMARY + WHITENED_ROW
 SCAN_CONTEXT = "Scan Context"
 UNTRAINED = "untrained"
 # Rows of LCPR's own checkpoint (row_name of "LCPR image branch" etc.).
@@ -210,11 +213,23 @@ def targets(bench: dict) -> list[str]:
         + ("met" if not misses else "not met: " + "; ".join(misses))
     ]
     need = max(len(cols) - 1, 1)
-    for row in learned_baselines(bench):
+
+    def against(mine: str, ours: dict, row: str) -> str:
         shared = [c for c in cols if c in ours and c in methods[row]]
         wins = [c for c in shared if ours[c]["max_f1"] + EPS >= methods[row][c]["max_f1"]]
         verdict = "met" if len(wins) >= need else "not met"
-        lines.append(f"fused mean >= {row} on {len(wins)} of {len(shared)} columns: {verdict}")
+        return f"{mine} mean >= {row} on {len(wins)} of {len(shared)} columns: {verdict}"
+
+    baselines = learned_baselines(bench)
+    lines += [against("fused", ours, row) for row in baselines]
+    # Whitened against whitened: the same post-processing on both sides (evaluate() fits
+    # each network row's own whitening when eval.whiten_power is set).
+    if WHITENED in methods:
+        lines += [
+            against(WHITENED, methods[WHITENED], row + WHITENED_ROW)
+            for row in baselines
+            if row + WHITENED_ROW in methods
+        ]
     return lines
 
 

@@ -141,6 +141,9 @@ def run_benchmark(
     phases["train"] = time.perf_counter() - t
 
     t = time.perf_counter()
+    # Each row's whitening is fitted once (embedding its 2100 training frames), not by each
+    # of the evaluate() calls below.
+    whitenings: dict = {}
 
     def score(protocol, seqs, out):
         return evaluate(
@@ -152,6 +155,7 @@ def run_benchmark(
             runs=[str(r) for r in run_dirs],
             progress=progress,
             out_dir=workdir / "eval" / out,
+            whitenings=whitenings,
         )
 
     results: dict[str, list] = {}

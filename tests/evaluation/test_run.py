@@ -256,3 +256,45 @@ def test_whitening_reuses_an_evaluated_training_sequence(tmp_path):
         fit_whitening(desc, -0.25)(desc),
         atol=1e-5,
     )
+
+
+def test_runs_rows_get_their_own_whitening_once(tmp_path):
+    """A `runs` row is whitened by a fit on its own training descriptors (like with like
+    against "LCPR + whitening"); a `whitenings` dict carries the fits to the next call."""
+    from lcpr_jax.embed import embed_sequence
+    from lcpr_jax.retrieval import metrics
+    from lcpr_jax.retrieval.whitening import fit_whitening
+
+    config = get_config("tiny")
+    config.eval.min_gap = 8
+    config.eval.whiten_power = -0.5
+    config.data.train_sequences = ("00",)
+    train = _tiny_cache(tmp_path / "a", config)
+    query = _tiny_cache(tmp_path / "b", config)
+    model = ToyNet()
+    h, w = config.data.image_size
+    frame = (np.zeros((1, h, w, 3), np.float32), np.ones((1, config.data.num_points, 3)))
+    workdir, other = tmp_path / "run", tmp_path / "ablation"
+    _save_best(workdir, config, model.init(jax.random.key(1), *frame))
+    ablation = get_config("tiny+lidar_only")
+    ablation.data.train_sequences = ("00",)
+    other_vars = model.init(jax.random.key(2), *frame)
+    _save_best(other, ablation, other_vars)
+    fits = {}
+    kwargs = dict(runs=[other], scan_context=False, progress=False, model=model, whitenings=fits)
+    results = evaluate(config, workdir, "best", caches={"00": train, "01": query}, **kwargs)
+    methods = results["methods"]
+    assert list(methods)[-2:] == ["tiny+lidar_only", "tiny+lidar_only + whitening"]
+    assert set(fits) == {"LCPR", "tiny+lidar_only"}
+    # The run's row scored by hand: its own training descriptors fit its whitening.
+    white = fit_whitening(embed_sequence(model, other_vars, train, config.data, 16, False), -0.5)
+    q = white(embed_sequence(model, other_vars, query, config.data, 16, False))
+    e = config.eval
+    expected = metrics.loop_closure_pr(q, np.asarray(query.positions), e.d_pos, e.min_gap)
+    got = methods["tiny+lidar_only + whitening"]["01"]
+    assert got["max_f1"] == pytest.approx(expected.max_f1, abs=1e-6)
+    assert got != methods["tiny+lidar_only"]["01"]
+    # A second call without the training sequence reuses both fits instead of refitting.
+    again = evaluate(config, workdir, "best", caches={"01": query}, **kwargs)["methods"]
+    for row in ("LCPR + whitening", "tiny+lidar_only + whitening"):
+        assert again[row]["01"] == methods[row]["01"]
