@@ -116,7 +116,7 @@ def _fit_whitening(
     e.whiten_dims), or None with a note when the config names no training sequence or
     they cannot be read.
     `caches`: sequences already open (tests inject theirs); the rest are opened here.
-    `embedded`: {sequence: [N, D]} primary descriptors already computed (not redone).
+    `embedded`: {sequence: [N, D]} this network's descriptors already computed (not redone).
     `draws`: eval.point_draws, so that the whitening is fitted on the descriptors it whitens."""
     from lcpr_jax.data.pipeline import ensure_caches
     from lcpr_jax.evaluation.point_draws import open_draws
