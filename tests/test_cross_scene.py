@@ -266,3 +266,36 @@ def test_cross_scene_command_at_tiny_size(tmp_path):
     assert bench["methods"]["LCPR"]["waterway"]["num_revisits"] > 0
     assert (workdir / "benchmark.md").read_text() in proc.stdout
     assert "waterway R@100%P" in bench["table"] and "Budget of every trained row" in bench["table"]
+
+
+def test_pool_takes_every_town_of_every_run(tmp_path):
+    from lcpr_jax.experiments import pool_benchmarks
+
+    first = bt.merge(_columns(), _fake_results())
+    results = _fake_results()
+    for res in (*results["same"][:1], *results["winter"]):
+        for per_seq in res["methods"].values():
+            for m in per_seq.values():
+                m["max_f1"] -= 0.1  # a second training run, 0.1 worse everywhere
+    second = bt.merge(_columns(), results)
+    del second["methods"]["pointnetvlad"]["winter"]
+    pooled = bt.pool({"s0": first, "s1": second})
+    cell = pooled["methods"]["LCPR"]["same"]
+    assert cell["num_towns"] == 6 and cell["max_f1"] == pytest.approx(0.75)
+    assert [t["sequence"] for t in cell["towns"]][:4] == ["s0/10", "s0/11", "s0/12", "s1/10"]
+    assert cell["max_f1_std"] == pytest.approx(bt.spread([0.9, 0.8, 0.7, 0.8, 0.7, 0.6]))
+    assert "winter" not in pooled["methods"]["pointnetvlad"]  # one run lacks it: no cell
+    other = bt.merge(_columns()[:1], {"same": _fake_results()["same"]})
+    with pytest.raises(ConfigError, match="other columns or towns"):
+        bt.pool({"s0": first, "x": other})
+
+    for name, bench in (("s0", first), ("s1", second)):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "benchmark.json").write_text(json.dumps(bench))
+    out = tmp_path / "pooled"
+    code = pool_benchmarks.main([str(tmp_path / "s0"), str(tmp_path / "s1"), "--out", str(out)])
+    assert code == 0
+    table = (out / "benchmark.md").read_text()
+    assert "2 training runs pooled" in table and "| LCPR | 0.750 ± " in table
+    assert json.loads((out / "benchmark.json").read_text())["pooled"] == ["s0", "s1"]
+    assert pool_benchmarks.main([str(tmp_path / "missing"), "--out", str(out)]) == 2

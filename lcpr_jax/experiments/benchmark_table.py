@@ -145,6 +145,39 @@ def merge(columns: list[Column], results: dict[str, list[dict]]) -> dict:
     }
 
 
+def pool(benches: dict[str, dict]) -> dict:
+    """One benchmark dict from several of the same columns and towns (the same command
+    with other training seeds, say): every cell over all their towns, each town's
+    sequence named "<label>/<sequence>", so the spread holds the training runs' spread too.
+
+    Args:
+      benches: {label: benchmark dict (benchmark.json)}; rows and cells missing from one
+        of them are left out (every cell is over the same runs).
+    """
+    if not benches:
+        raise ConfigError("pool: no benchmark to pool")
+    labels = list(benches)
+    first = benches[labels[0]]
+    for label in labels[1:]:
+        b = benches[label]
+        if b["columns"] != first["columns"] or b["towns"] != first["towns"]:
+            raise ConfigError(
+                f"pool: benchmark {label!r} has other columns or towns than {labels[0]!r}"
+            )
+    methods: dict[str, dict] = {}
+    for row in first["methods"]:
+        for col in first["columns"]:
+            if any(col not in b["methods"].get(row, {}) for b in benches.values()):
+                continue
+            cells = [
+                {**t, "sequence": f"{label}/{t['sequence']}"}
+                for label, b in benches.items()
+                for t in b["methods"][row][col]["towns"]
+            ]
+            methods.setdefault(row, {})[col] = summarise(cells)
+    return {"columns": first["columns"], "towns": first["towns"], "methods": methods}
+
+
 def _rivals(methods: dict) -> list[str]:
     # "+ verification" / "+ sequence" rows post-process a search, they are not rivals.
     return [r for r in methods if r != PRIMARY and "+ " not in r]
