@@ -110,9 +110,13 @@ def get_config(variant: str = ""):
     # registering the top 3 of the ~960 evaluation queries costs a few minutes.
     config.eval.verify_top_k = 3 if size != "tiny" else 0
     config.eval.min_gap = 50 if size != "tiny" else 10
-    # One draw of each frame's points: the README's table was measured so, and the demo's
-    # 8 draws (configs/default.py) were not tried on it; --config.eval.point_draws=8 to.
-    config.eval.point_draws = 1
+    # Each network row averages 8 draws of each frame's points (configs/default.py), chosen
+    # on the validation towns: LCPR's mean max F1 over the loop towns 07/08/09/12 0.598 ->
+    # 0.653 (whitened 0.597 -> 0.673) with 1 -> 8 draws, the second training seed 0.599 ->
+    # 0.682 (0.605 -> 0.686); summer -> winter 10 -> 11 0.907 -> 0.936 (0.942 -> 0.990).
+    # The tiny smoke run keeps one (configs/default.py).
+    if size != "tiny":
+        config.eval.point_draws = 8
 
     b = ml_collections.ConfigDict()
     # Table columns: (name, protocol, towns); a town is (sequence,) for loop, and

@@ -86,13 +86,15 @@ def test_whitening_defaults_per_recipe():
     assert kitti_bev.get_config("lidar_only").eval.whiten_power == -0.5
 
 
-def test_kitti_bev_averages_point_draws_except_the_smoke_size():
-    from configs import kitti_bev
+def test_recipes_average_point_draws_except_the_smoke_size():
+    from configs import cross_scene, kitti_bev
 
     assert kitti_bev.get_config("lidar_only").eval.point_draws == 8
     assert kitti_bev.get_config("tiny+lidar_only").eval.point_draws == 1
     assert CONFIG.get_config("").eval.point_draws == 8  # chosen on the demo's town 01
     assert CONFIG.get_config("tiny").eval.point_draws == 1
+    assert cross_scene.get_config("").eval.point_draws == 8  # chosen on its validation towns
+    assert cross_scene.get_config("tiny").eval.point_draws == 1
 
 
 def test_kitti_bev_long_is_the_target_run():
