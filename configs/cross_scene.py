@@ -113,7 +113,8 @@ def get_config(variant: str = ""):
     # Each network row averages 8 draws of each frame's points (configs/default.py), chosen
     # on the validation towns: LCPR's mean max F1 over the loop towns 07/08/09/12 0.598 ->
     # 0.653 (whitened 0.597 -> 0.673) with 1 -> 8 draws, the second training seed 0.599 ->
-    # 0.682 (0.605 -> 0.686); summer -> winter 10 -> 11 0.907 -> 0.936 (0.942 -> 0.990).
+    # 0.682 (0.605 -> 0.686); summer -> winter 10 -> 11 0.907 -> 0.936 (0.942 -> 0.990),
+    # the second seed 0.969 -> 0.990 (0.985 -> 0.995).
     # The tiny smoke run keeps one (configs/default.py).
     if size != "tiny":
         config.eval.point_draws = 8
