@@ -228,7 +228,8 @@ def learned_baselines(bench: dict) -> list[str]:
 def targets(bench: dict) -> list[str]:
     """Issue 15's targets on the means (not the spread rule): the fused descriptor at least
     each of its own branches and the untrained network on every column; at least every
-    learned baseline on at least 4 of 5 columns (all but one in general)."""
+    learned baseline on at least 4 of 5 columns (all but one in general); and where the table
+    has "LCPR + whitening", that row against each baseline's "+ whitening" row alike."""
     methods = bench["methods"]
     if PRIMARY not in methods:
         return []
