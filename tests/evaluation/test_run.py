@@ -50,13 +50,30 @@ def _save_best(workdir, config, variables):
         mngr.wait_until_finished()
 
 
+def _init_frame(config):
+    """One (image, points) frame of the config's sizes: what the toy network is built on."""
+    h, w = config.data.image_size
+    return np.zeros((1, h, w, 3), np.float32), np.ones((1, config.data.num_points, 3))
+
+
+def _whitened_setup(tmp_path, power):
+    """The tiny config with whitening `power` fitted on sequence "00", caches of "00"
+    (training) and "01" (queries), and the toy network."""
+    config = get_config("tiny")
+    config.eval.min_gap = 8
+    config.eval.whiten_power = power
+    config.data.train_sequences = ("00",)
+    train = _tiny_cache(tmp_path / "a", config)
+    query = _tiny_cache(tmp_path / "b", config)
+    return config, train, query, ToyNet()
+
+
 def test_evaluate_writes_every_row_and_file(tmp_path):
     config = get_config("tiny")
     config.eval.min_gap = 8
     cache = _tiny_cache(tmp_path, config)
     model = ToyNet()
-    h, w = config.data.image_size
-    frame = (np.zeros((1, h, w, 3), np.float32), np.ones((1, config.data.num_points, 3)))
+    frame = _init_frame(config)
     workdir, other = tmp_path / "run", tmp_path / "ablation"
     _save_best(workdir, config, model.init(jax.random.key(1), *frame))
     ablation = get_config("tiny+lidar_only")
@@ -174,15 +191,8 @@ def test_whitening_row_file_and_what_the_loop_detector_reads(tmp_path):
     from lcpr_jax.evaluation.loop_detector import has_saved_whitening, saved_whitening
     from lcpr_jax.retrieval.whitening import fit_whitening
 
-    config = get_config("tiny")
-    config.eval.min_gap = 8
-    config.eval.whiten_power = -0.5
-    config.data.train_sequences = ("00",)
-    train = _tiny_cache(tmp_path / "a", config)
-    query = _tiny_cache(tmp_path / "b", config)
-    model = ToyNet()
-    h, w = config.data.image_size
-    frame = (np.zeros((1, h, w, 3), np.float32), np.ones((1, config.data.num_points, 3)))
+    config, train, query, model = _whitened_setup(tmp_path, -0.5)
+    frame = _init_frame(config)
     workdir = tmp_path / "run"
     _save_best(workdir, config, model.init(jax.random.key(1), *frame))
     results = evaluate(
@@ -236,8 +246,7 @@ def test_whitening_reuses_an_evaluated_training_sequence(tmp_path):
     config.data.train_sequences = ("01",)  # evaluated too: its descriptors are not redone
     cache = _tiny_cache(tmp_path, config)
     model = ToyNet()
-    h, w = config.data.image_size
-    frame = (np.zeros((1, h, w, 3), np.float32), np.ones((1, config.data.num_points, 3)))
+    frame = _init_frame(config)
     variables = model.init(jax.random.key(1), *frame)
     _save_best(tmp_path / "run", config, variables)
     results = evaluate(
@@ -265,15 +274,8 @@ def test_runs_rows_get_their_own_whitening_once(tmp_path):
     from lcpr_jax.retrieval import metrics
     from lcpr_jax.retrieval.whitening import fit_whitening
 
-    config = get_config("tiny")
-    config.eval.min_gap = 8
-    config.eval.whiten_power = -0.5
-    config.data.train_sequences = ("00",)
-    train = _tiny_cache(tmp_path / "a", config)
-    query = _tiny_cache(tmp_path / "b", config)
-    model = ToyNet()
-    h, w = config.data.image_size
-    frame = (np.zeros((1, h, w, 3), np.float32), np.ones((1, config.data.num_points, 3)))
+    config, train, query, model = _whitened_setup(tmp_path, -0.5)
+    frame = _init_frame(config)
     workdir, other = tmp_path / "run", tmp_path / "ablation"
     _save_best(workdir, config, model.init(jax.random.key(1), *frame))
     ablation = get_config("tiny+lidar_only")
