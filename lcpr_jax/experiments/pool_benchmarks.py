@@ -22,17 +22,19 @@ from lcpr_jax.experiments import benchmark_table
 
 def pooled_benchmark(workdirs, recall_columns=None) -> dict:
     """The pooled benchmark dict of the workdirs' benchmark.json files, with its table."""
+    workdirs = [Path(w) for w in workdirs]
+    names = [w.name for w in workdirs]  # the table's labels
+    if len(set(names)) != len(names):
+        raise ConfigError(f"pool: two workdirs have the same folder name ({', '.join(names)})")
     benches = {}
     for workdir in workdirs:
-        path = Path(workdir) / "benchmark.json"
+        path = workdir / "benchmark.json"
         try:
-            benches[Path(workdir).name] = json.loads(path.read_text())
+            benches[workdir.name] = json.loads(path.read_text())
         except (OSError, ValueError) as err:
             raise ConfigError(
                 f"{path}: not a benchmark written by lcpr_jax.experiments.cross_scene ({err})"
             ) from err
-    if len(benches) != len(list(workdirs)):
-        raise ConfigError("pool: two workdirs have the same folder name")
     bench = benchmark_table.pool(benches)
     first = next(iter(benches.values()))
     recall = first.get("recall_columns", []) if recall_columns is None else recall_columns
