@@ -21,8 +21,13 @@ $(STAMP): pyproject.toml | system-deps
 demo: $(STAMP)
 	@bash scripts/demo.sh
 
+# Two pytest worker processes: XLA compiles on one thread, so one process leaves a core idle
+# much of the time (2 cores: 15 min 50 s in one process, 12 min 11 s in two). TEST_WORKERS=0
+# runs the suite in this process (for a debugger); more workers need ~3 GB of memory each.
+TEST_WORKERS ?= 2
+
 test: $(STAMP)
-	$(PY) -m pytest -q -m "not slow" tests
+	$(PY) -m pytest -q -m "not slow" -n $(TEST_WORKERS) tests
 
 test-slow: $(STAMP)
 	$(PY) -m pytest -q -m slow tests
