@@ -149,6 +149,7 @@ def pool(benches: dict[str, dict]) -> dict:
     """One benchmark dict from several of the same columns and towns (the same command
     with other training seeds, say): every cell over all their towns, each town's
     sequence named "<label>/<sequence>", so the spread holds the training runs' spread too.
+    A cell identical in every run (a row that is not trained) is taken from the first once.
 
     Args:
       benches: {label: benchmark dict (benchmark.json)}; rows and cells missing from one
@@ -169,10 +170,15 @@ def pool(benches: dict[str, dict]) -> dict:
         for col in first["columns"]:
             if any(col not in b["methods"].get(row, {}) for b in benches.values()):
                 continue
+            runs = {label: b["methods"][row][col]["towns"] for label, b in benches.items()}
+            if all(towns == runs[labels[0]] for towns in runs.values()):
+                # A row no training run changes (Scan Context) has the same towns in every
+                # run: counted once, its spread stays the towns' instead of shrinking by copies.
+                runs = {labels[0]: runs[labels[0]]}
             cells = [
                 {**t, "sequence": f"{label}/{t['sequence']}"}
-                for label, b in benches.items()
-                for t in b["methods"][row][col]["towns"]
+                for label, towns in runs.items()
+                for t in towns
             ]
             methods.setdefault(row, {})[col] = summarise(cells)
     return {"columns": first["columns"], "towns": first["towns"], "methods": methods}
