@@ -285,7 +285,7 @@ def test_pool_takes_every_town_of_every_run(tmp_path):
     assert [t["sequence"] for t in cell["towns"]][:4] == ["s0/10", "s0/11", "s0/12", "s1/10"]
     assert cell["max_f1_std"] == pytest.approx(bt.spread([0.9, 0.8, 0.7, 0.8, 0.7, 0.6]))
     assert "winter" not in pooled["methods"]["pointnetvlad"]  # one run lacks it: no cell
-    # A row the same in every run (Scan Context is not trained) counts its towns once: three
+    # A row the same in every run (Scan Context is not trained) counts its towns once: the
     # copies would shrink its std (0.1 over 0.9 / 0.8 / 0.7, 0.089 over two copies of them).
     same_again = bt.merge(_columns(), _fake_results())
     once = bt.pool({"s0": first, "s1": same_again})["methods"]["LCPR"]["same"]
