@@ -43,7 +43,7 @@ def pooled_benchmark(workdirs, recall_columns=None) -> dict:
     budget = first.get("budget", "")
     bench["budget"] = (budget + " " if budget else "") + (
         f"Pooled over {len(benches)} runs of the benchmark ({runs}): each cell is over "
-        "every town of every run."
+        "every town of every run (a row the same in every run, over its towns once)."
     )
     bench["pooled"] = list(benches)
     title = f"Synthetic cross-scene benchmark, {len(benches)} training runs pooled"
