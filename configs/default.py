@@ -216,6 +216,9 @@ def _model_config(size: str) -> ml_collections.ConfigDict:
     m.num_neighbours = 32
     m.stage_dims = ((128, 128), (256, 256))
     m.fps_start_index = 0
+    # Describe the cloud also turned by 180 degrees (2) and average (models/lcpr.py; not in the
+    # paper, 1 = off): a revisit driven the other way then matches (README, ablations).
+    m.point_turns = 1
     # External Transformer.
     m.interaction = True
     m.fusion_stage = "irffn"  # or "concat"

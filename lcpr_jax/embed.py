@@ -73,10 +73,16 @@ class BranchParallelForward:
 
     @staticmethod
     def applies_to(model) -> bool:
-        """Whether `model` has these parts and all three branches."""
+        """Whether `model` has these parts, all three branches and one turn of the cloud."""
         names = ("image_part", "point_sequence_part", "interaction_part", "fusion_tail_part")
         parts = all(hasattr(model, n) for n in names) and hasattr(model, "interaction")
-        return parts and set(getattr(model, "branches", ())) == {"image", "points", "fusion"}
+        # Its parts describe one turn of the cloud; point_turns > 1 takes the plain forward.
+        one_turn = getattr(model, "point_turns", 1) == 1
+        return (
+            parts
+            and one_turn
+            and set(getattr(model, "branches", ())) == {"image", "points", "fusion"}
+        )
 
     def _run(self, fn, *args):
         """`fn(*args)` on the worker thread, waited for there: a future of its result."""

@@ -52,6 +52,9 @@ def _build_lcpr(model_config, axis_name: str | None) -> LCPRNet:
             f"model.vlad_groups={m.vlad_groups} does not divide vlad_expansion * token_dim = "
             f"{m.vlad_expansion * m.token_dim}"
         )
+    point_turns = m.get("point_turns", 1)
+    if isinstance(point_turns, bool) or not isinstance(point_turns, int) or point_turns < 1:
+        raise ConfigError(f"model.point_turns={point_turns!r}: expected an integer >= 1")
     return LCPRNet(
         branches=_branches(m),
         conv_channels=int(m.conv_channels),
@@ -73,6 +76,7 @@ def _build_lcpr(model_config, axis_name: str | None) -> LCPRNet:
         vlad_clusters=int(m.vlad_clusters),
         vlad_output_dim=int(m.vlad_output_dim),
         image_standardise=bool(m.get("image_standardise", False)),
+        point_turns=point_turns,
         axis_name=axis_name,
         **training_fields(m),
     )

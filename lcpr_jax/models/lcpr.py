@@ -5,6 +5,7 @@ from collections.abc import Sequence
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from lcpr_jax.models.conv_patch_embed import ConvPatchEmbed
 from lcpr_jax.models.cross_attention import SequenceInteraction
@@ -15,6 +16,31 @@ from lcpr_jax.models.transformer import TransformerEncoder
 
 BRANCHES = ("image", "points", "fusion")
 FUSION_STAGES = ("irffn", "concat")
+
+
+def turned_copies(points: jax.Array, turns: int) -> jax.Array:
+    """`[B, N, C]` -> `[turns * B, N, C]`: the clouds turned about the vertical axis through
+    the sensor by 0, 360 / turns, 2 * 360 / turns, ... degrees, turn-major (copy t of cloud b
+    at row t * B + b). Half and quarter turns are exact: their cosines and sines are snapped
+    to -1, 0 and 1, so they only swap and negate coordinates."""
+    if turns == 1:
+        return points
+    angles = 2.0 * np.pi * np.arange(turns) / turns
+    snap = lambda v: np.where(np.abs(v) < 1e-12, 0.0, v).astype(np.float32)  # noqa: E731
+    cos, sin = snap(np.cos(angles)), snap(np.sin(angles))
+    x, y, rest = points[..., 0], points[..., 1], points[..., 2:]
+    turned = [
+        jnp.concatenate([(c * x - s * y)[..., None], (s * x + c * y)[..., None], rest], axis=-1)
+        for c, s in zip(cos, sin, strict=True)
+    ]
+    return jnp.concatenate(turned, axis=0)
+
+
+def mean_over_turns(values: jax.Array, turns: int) -> jax.Array:
+    """`[turns * B, ...]` (turn-major, as turned_copies) -> `[B, ...]`, the mean over turns."""
+    if turns == 1:
+        return values
+    return jnp.mean(values.reshape((turns, -1) + values.shape[1:]), axis=0)
 
 
 def standardise_per_image(images: jax.Array, eps: float = 1e-6) -> jax.Array:
@@ -55,6 +81,11 @@ class LCPRNet(nn.Module):
     # Standardise each image per channel over its pixels before the image branch (not in the
     # paper), so a change of exposure or white balance between passes does not reach it.
     image_standardise: bool = False
+    # Describe the point cloud turned by 0, 360 / point_turns, ... degrees about the sensor
+    # and average the point and fusion branches' descriptors over the turns (not in the
+    # paper): with 2, a revisit driven the other way (the cloud turned by 180 degrees) gets
+    # the same point and fusion descriptors. The point side then runs point_turns times.
+    point_turns: int = 1
     axis_name: str | None = None
     bn_momentum: float = 0.9  # every BatchNorm's running statistics, Flax convention
     init_scheme: str = "flax"  # Dense/Conv initialisers: "flax" | "torch" (models/init.py)
@@ -159,11 +190,15 @@ class LCPRNet(nn.Module):
         if hasattr(self, "image_embed"):
             image_tokens, raw = self.image_part(images, train)
             out.update(raw)
+        turns = self.point_turns
         if hasattr(self, "point_embed"):
-            point_tokens, point_seq = self.point_sequence_part(points, train)
-            out.update(self.point_raw_part(point_tokens, train))
+            turned = turned_copies(points, turns)
+            point_tokens, point_seq = self.point_sequence_part(turned, train)
+            raw = self.point_raw_part(point_tokens, train)
+            out.update({name: mean_over_turns(v, turns) for name, v in raw.items()})
         if "fusion" in self.branches:
-            out["fusion"] = self.fusion_part(image_tokens, point_seq, train)
+            image_seq = jnp.tile(image_tokens, (turns, 1, 1))  # one copy a turn, turn-major
+            out["fusion"] = mean_over_turns(self.fusion_part(image_seq, point_seq, train), turns)
         return out
 
     # The forward's parts, for embed.BranchParallelForward, which runs the independent ones

@@ -1,0 +1,91 @@
+"""model.point_turns: the point and fusion branches described over turns of the cloud, averaged."""
+
+import jax
+import numpy as np
+import pytest
+
+from configs import default
+from lcpr_jax.errors import ConfigError
+from lcpr_jax.models import build_model
+from lcpr_jax.models.lcpr import mean_over_turns, turned_copies
+from lcpr_jax.train import state
+
+
+def _frames(seed: int = 0):
+    config = default.get_config("tiny")
+    h, w = config.data.image_size
+    rng = np.random.default_rng(seed)
+    images = rng.uniform(-1, 1, size=(2, h, w, 3)).astype(np.float32)
+    points = rng.normal(0, 0.3, size=(2, config.data.num_points, 3)).astype(np.float32)
+    return images, points
+
+
+def _network(turns: int):
+    config = default.get_config("tiny")
+    config.model.point_turns = turns
+    model = build_model(config.model)
+    variables = state.init_variables(
+        model, jax.random.PRNGKey(0), config.data.image_size, config.data.num_points
+    )
+    return model, variables
+
+
+def _half_turn(points):
+    turned = points.copy()
+    turned[..., :2] *= -1  # (x, y) -> (-x, -y): 180 degrees about the sensor
+    return turned
+
+
+def test_half_and_quarter_turns_only_swap_and_negate_coordinates():
+    _, points = _frames()
+    copies = np.asarray(turned_copies(points, 4))
+    b = len(points)
+    x, y, z = points[..., 0], points[..., 1], points[..., 2]
+    np.testing.assert_array_equal(copies[:b], points)
+    np.testing.assert_array_equal(copies[b : 2 * b], np.stack([-y, x, z], -1))
+    np.testing.assert_array_equal(copies[2 * b : 3 * b], np.stack([-x, -y, z], -1))
+    np.testing.assert_array_equal(copies[3 * b :], np.stack([y, -x, z], -1))
+    mean = np.asarray(mean_over_turns(copies, 4))
+    np.testing.assert_allclose(mean[..., :2], 0.0, atol=1e-6)  # the turns cancel out
+    np.testing.assert_allclose(mean[..., 2], z, atol=1e-6)
+
+
+def test_two_turns_make_every_descriptor_ignore_a_half_turn_of_the_cloud():
+    images, points = _frames()
+    model, variables = _network(2)
+    forward = jax.jit(lambda v, i, p: model.apply(v, i, p, method="descriptor_and_branches"))
+    full, branches = forward(variables, images, points)
+    full_t, branches_t = forward(variables, images, _half_turn(points))
+    np.testing.assert_allclose(full, full_t, atol=1e-5)
+    for name in ("image", "points", "fusion"):
+        np.testing.assert_allclose(branches[name], branches_t[name], atol=1e-5, err_msg=name)
+    # The same weights with one turn (the paper's network) tell the two apart.
+    one, _ = _network(1)
+    plain = jax.jit(lambda v, i, p: one.apply(v, i, p))
+    assert (
+        np.abs(
+            plain(variables, images, points) - plain(variables, images, _half_turn(points))
+        ).max()
+        > 1e-2
+    )
+
+
+def test_two_turns_average_the_one_turn_branches_of_both_clouds():
+    """The point branch with two turns is the mean of the one-turn network's raw point
+    descriptors of the cloud and of its half turn (same weights, eval mode)."""
+    images, points = _frames(1)
+    two, variables = _network(2)
+    one, _ = _network(1)
+    raw = lambda m, p: m.apply(variables, images, p, False, method="_raw_descriptors")  # noqa: E731
+    both = raw(two, points)
+    mean = (raw(one, points)["points"] + raw(one, _half_turn(points))["points"]) / 2
+    np.testing.assert_allclose(both["points"], mean, atol=1e-5)
+    np.testing.assert_allclose(both["image"], raw(one, points)["image"], atol=1e-6)
+
+
+@pytest.mark.parametrize("turns", [0, -1])
+def test_a_bad_number_of_turns_is_named(turns):
+    config = default.get_config("tiny")
+    config.model.point_turns = turns
+    with pytest.raises(ConfigError, match="model.point_turns"):
+        build_model(config.model)
