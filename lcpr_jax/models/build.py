@@ -13,6 +13,7 @@ from lcpr_jax.models.baselines.build import (
 )
 from lcpr_jax.models.init import training_fields
 from lcpr_jax.models.lcpr import BRANCHES, FUSION_STAGES, LCPRNet
+from lcpr_jax.models.turns import checked_point_turns
 
 
 def _branches(model_config) -> tuple[str, ...]:
@@ -52,9 +53,7 @@ def _build_lcpr(model_config, axis_name: str | None) -> LCPRNet:
             f"model.vlad_groups={m.vlad_groups} does not divide vlad_expansion * token_dim = "
             f"{m.vlad_expansion * m.token_dim}"
         )
-    point_turns = m.get("point_turns", 1)
-    if isinstance(point_turns, bool) or not isinstance(point_turns, int) or point_turns < 1:
-        raise ConfigError(f"model.point_turns={point_turns!r}: expected an integer >= 1")
+    point_turns = checked_point_turns(m)
     return LCPRNet(
         branches=_branches(m),
         conv_channels=int(m.conv_channels),

@@ -5,7 +5,6 @@ from collections.abc import Sequence
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from lcpr_jax.models.conv_patch_embed import ConvPatchEmbed
 from lcpr_jax.models.cross_attention import SequenceInteraction
@@ -13,34 +12,10 @@ from lcpr_jax.models.fusion_stage import IRFFN
 from lcpr_jax.models.netvlad import NeXtVLAD, l2_normalize
 from lcpr_jax.models.point_embed import PointEmbed, azimuth_order
 from lcpr_jax.models.transformer import TransformerEncoder
+from lcpr_jax.models.turns import mean_over_turns, turned_copies
 
 BRANCHES = ("image", "points", "fusion")
 FUSION_STAGES = ("irffn", "concat")
-
-
-def turned_copies(points: jax.Array, turns: int) -> jax.Array:
-    """`[B, N, C]` -> `[turns * B, N, C]`: the clouds turned about the vertical axis through
-    the sensor by 0, 360 / turns, 2 * 360 / turns, ... degrees, turn-major (copy t of cloud b
-    at row t * B + b). Half and quarter turns are exact: their cosines and sines are snapped
-    to -1, 0 and 1, so they only swap and negate coordinates."""
-    if turns == 1:
-        return points
-    angles = 2.0 * np.pi * np.arange(turns) / turns
-    snap = lambda v: np.where(np.abs(v) < 1e-12, 0.0, v).astype(np.float32)  # noqa: E731
-    cos, sin = snap(np.cos(angles)), snap(np.sin(angles))
-    x, y, rest = points[..., 0], points[..., 1], points[..., 2:]
-    turned = [
-        jnp.concatenate([(c * x - s * y)[..., None], (s * x + c * y)[..., None], rest], axis=-1)
-        for c, s in zip(cos, sin, strict=True)
-    ]
-    return jnp.concatenate(turned, axis=0)
-
-
-def mean_over_turns(values: jax.Array, turns: int) -> jax.Array:
-    """`[turns * B, ...]` (turn-major, as turned_copies) -> `[B, ...]`, the mean over turns."""
-    if turns == 1:
-        return values
-    return jnp.mean(values.reshape((turns, -1) + values.shape[1:]), axis=0)
 
 
 def standardise_per_image(images: jax.Array, eps: float = 1e-6) -> jax.Array:

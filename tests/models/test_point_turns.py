@@ -20,8 +20,8 @@ def _frames(seed: int = 0):
     return images, points
 
 
-def _network(turns: int):
-    config = default.get_config("tiny")
+def _network(turns: int, variant: str = "tiny"):
+    config = default.get_config(variant)
     config.model.point_turns = turns
     model = build_model(config.model)
     variables = state.init_variables(
@@ -83,9 +83,38 @@ def test_two_turns_average_the_one_turn_branches_of_both_clouds():
     np.testing.assert_allclose(both["image"], raw(one, points)["image"], atol=1e-6)
 
 
+@pytest.mark.parametrize("name", ["pointnetvlad", "late_fusion"])
+def test_the_point_baselines_take_turns_too(name):
+    images, points = _frames(2)
+    model, variables = _network(2, f"tiny+{name}")
+    forward = jax.jit(lambda v, i, p: model.apply(v, i, p))
+    np.testing.assert_allclose(
+        forward(variables, images, points),
+        forward(variables, images, _half_turn(points)),
+        atol=1e-5,
+    )
+    one, _ = _network(1, f"tiny+{name}")
+    plain = jax.jit(lambda v, i, p: one.apply(v, i, p))
+    assert (
+        np.abs(
+            plain(variables, images, points) - plain(variables, images, _half_turn(points))
+        ).max()
+        > 1e-3
+    )
+
+
 @pytest.mark.parametrize("turns", [0, -1])
 def test_a_bad_number_of_turns_is_named(turns):
     config = default.get_config("tiny")
     config.model.point_turns = turns
     with pytest.raises(ConfigError, match="model.point_turns"):
+        build_model(config.model)
+
+
+def test_a_baseline_without_turns_says_which_networks_have_them():
+    config = default.get_config("tiny+projection_fusion")
+    config.model.point_turns = 2
+    with pytest.raises(
+        ConfigError, match="projection_fusion does not .*only lcpr, pointnetvlad, late_fusion"
+    ):
         build_model(config.model)

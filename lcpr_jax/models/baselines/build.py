@@ -12,6 +12,7 @@ from lcpr_jax.models.baselines.overlap_transformer import OverlapTransformer
 from lcpr_jax.models.baselines.pointnetvlad import PointNetVLAD
 from lcpr_jax.models.baselines.projection_fusion import ProjectionFusion
 from lcpr_jax.models.init import training_fields
+from lcpr_jax.models.turns import checked_point_turns
 
 BASELINE_CLASSES: dict[str, type[nn.Module]] = {
     "netvlad": NetVLADImage,
@@ -20,6 +21,11 @@ BASELINE_CLASSES: dict[str, type[nn.Module]] = {
     "late_fusion": LateFusion,
     "projection_fusion": ProjectionFusion,
 }
+
+
+def _turns(cls) -> bool:
+    """Whether the baseline class takes model.point_turns (models/turns.py)."""
+    return "point_turns" in {f.name for f in dataclasses.fields(cls)}
 
 
 def _frozen(value):
@@ -38,8 +44,9 @@ def build_baseline(model_config, axis_name: str | None = None) -> nn.Module:
     if name not in BASELINE_CLASSES:
         raise ConfigError(f"model.name={name!r}: expected one of {sorted(BASELINE_CLASSES)}")
     cls = BASELINE_CLASSES[name]
-    # axis_name and the training fields come from config.model, not model.baseline.
-    shared = {"parent", "name", "axis_name", "bn_momentum", "init_scheme"}
+    # axis_name, the training fields and point_turns (LCPR's key too) come from
+    # config.model, not model.baseline.
+    shared = {"parent", "name", "axis_name", "bn_momentum", "init_scheme", "point_turns"}
     fields = {f.name for f in dataclasses.fields(cls)} - shared
     given = dict(model_config.get("baseline", None) or {})
     unknown = sorted(set(given) - fields)
@@ -47,6 +54,15 @@ def build_baseline(model_config, axis_name: str | None = None) -> nn.Module:
         raise ConfigError(
             f"model.baseline has {unknown} which {cls.__name__} ({name}) does not take: "
             f"expected keys among {sorted(fields)}"
+        )
+    turns = checked_point_turns(model_config)
+    if _turns(cls):
+        given["point_turns"] = turns
+    elif turns != 1:
+        takers = ", ".join(["lcpr"] + [n for n, c in BASELINE_CLASSES.items() if _turns(c)])
+        raise ConfigError(
+            f"model.point_turns={turns}: {name} does not average over turns of the cloud "
+            f"(only {takers} do); set it to 1"
         )
     return cls(
         **{k: _frozen(v) for k, v in given.items()},

@@ -11,6 +11,7 @@ from lcpr_jax.models.baselines.image_cnn import ImageCNN
 from lcpr_jax.models.baselines.pooling import GeM, l2_normalize
 from lcpr_jax.models.init import layer_init
 from lcpr_jax.models.point_embed import PointEmbed
+from lcpr_jax.models.turns import mean_over_turns, turned_copies
 
 
 class LateFusion(nn.Module):
@@ -32,6 +33,7 @@ class LateFusion(nn.Module):
     token_dim: int = 256
     fps_start_index: int = 0
     point_dim: int = 256
+    point_turns: int = 1  # model.point_turns (models/turns.py)
     axis_name: str | None = None
     bn_momentum: float = 0.9  # BatchNorm running statistics, Flax convention
     init_scheme: str = "flax"  # lcpr_jax.models.init
@@ -68,9 +70,10 @@ class LateFusion(nn.Module):
         return fused, parts
 
     def branch_descriptors(self, images, points, train: bool = False) -> dict:
-        """{"image": `[B, image_dim]`, "points": `[B, point_dim]`}, each L2-normalised."""
+        """{"image": `[B, image_dim]`, "points": `[B, point_dim]`}, each L2-normalised (points:
+        the mean over point_turns turns of the cloud when that is > 1, models/turns.py)."""
         image = self.image_gem(self.image_cnn(images, train))
-        tokens, _ = self.point_embed(points, train)
+        tokens, _ = self.point_embed(turned_copies(points, self.point_turns), train)
         h = self.point_bn(self.point_proj(tokens), use_running_average=not train)
-        pts = self.point_gem(nn.relu(h))
+        pts = mean_over_turns(self.point_gem(nn.relu(h)), self.point_turns)
         return {"image": l2_normalize(image), "points": l2_normalize(pts)}

@@ -9,6 +9,7 @@ import jax.numpy as jnp
 from lcpr_jax.models.baselines.netvlad import NetVLAD
 from lcpr_jax.models.baselines.pooling import l2_normalize
 from lcpr_jax.models.init import layer_init
+from lcpr_jax.models.turns import mean_over_turns, turned_copies
 
 
 class SharedMLP(nn.Module):
@@ -93,6 +94,7 @@ class PointNetVLAD(nn.Module):
     tnet_dims: Sequence[int] = (64, 128, 1024, 512, 256)
     num_clusters: int = 64
     output_dim: int = 256
+    point_turns: int = 1  # model.point_turns (models/turns.py)
     axis_name: str | None = None
     bn_momentum: float = 0.9  # BatchNorm running statistics, Flax convention
     init_scheme: str = "flax"  # lcpr_jax.models.init
@@ -118,12 +120,13 @@ class PointNetVLAD(nn.Module):
         return self.branch_descriptors(images, points, train)["points"]
 
     def branch_descriptors(self, images, points, train: bool = False) -> dict:
-        """{"points": float32 `[B, output_dim]`}, L2-normalised."""
-        x = points
+        """{"points": float32 `[B, output_dim]`}, L2-normalised (the mean over point_turns
+        turns of the cloud when that is > 1, models/turns.py)."""
+        x = turned_copies(points, self.point_turns)
         if self.input_transform:
             x = jnp.einsum("bnc,bcd->bnd", x, self.tnet_input(x, train))
         x = self.mlp1(x, train)
         if self.feature_transform:
             x = jnp.einsum("bnc,bcd->bnd", x, self.tnet_feature(x, train))
         x = self.mlp2(x, train)
-        return {"points": l2_normalize(self.vlad(x, train))}
+        return {"points": l2_normalize(mean_over_turns(self.vlad(x, train), self.point_turns))}

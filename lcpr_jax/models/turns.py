@@ -1,0 +1,44 @@
+"""model.point_turns: a network describes the cloud turned about the sensor by 0, 360 / T,
+2 * 360 / T, ... degrees and averages the descriptors (not in the paper). With T = 2 a
+revisit driven the other way, whose cloud is the first one turned by about 180 degrees,
+gets the same point descriptor; the point side then runs T times (README, cross-scene
+ablations). LCPR, pointnetvlad and late_fusion take it."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from lcpr_jax.errors import ConfigError
+
+
+def checked_point_turns(model_config) -> int:
+    """model.point_turns (1 when unset); ConfigError unless it is an integer >= 1."""
+    turns = model_config.get("point_turns", 1)
+    if isinstance(turns, bool) or not isinstance(turns, int) or turns < 1:
+        raise ConfigError(f"model.point_turns={turns!r}: expected an integer >= 1")
+    return turns
+
+
+def turned_copies(points: jax.Array, turns: int) -> jax.Array:
+    """`[B, N, C]` -> `[turns * B, N, C]`: the clouds turned about the vertical axis through
+    the sensor by 0, 360 / turns, 2 * 360 / turns, ... degrees, turn-major (copy t of cloud b
+    at row t * B + b). Half and quarter turns are exact: their cosines and sines are snapped
+    to -1, 0 and 1, so they only swap and negate coordinates."""
+    if turns == 1:
+        return points
+    angles = 2.0 * np.pi * np.arange(turns) / turns
+    snap = lambda v: np.where(np.abs(v) < 1e-12, 0.0, v).astype(np.float32)  # noqa: E731
+    cos, sin = snap(np.cos(angles)), snap(np.sin(angles))
+    x, y, rest = points[..., 0], points[..., 1], points[..., 2:]
+    turned = [
+        jnp.concatenate([(c * x - s * y)[..., None], (s * x + c * y)[..., None], rest], axis=-1)
+        for c, s in zip(cos, sin, strict=True)
+    ]
+    return jnp.concatenate(turned, axis=0)
+
+
+def mean_over_turns(values: jax.Array, turns: int) -> jax.Array:
+    """`[turns * B, ...]` (turn-major, as turned_copies) -> `[B, ...]`, the mean over turns."""
+    if turns == 1:
+        return values
+    return jnp.mean(values.reshape((turns, -1) + values.shape[1:]), axis=0)
