@@ -73,6 +73,9 @@ def test_branch_parallel_forward_equals_the_plain_forward(variant):
     model = build_model(config.model)
     assert BranchParallelForward.applies_to(model)
     assert not BranchParallelForward.applies_to(build_model(get_config("tiny+concat").model))
+    turned = get_config("tiny")
+    turned.model.point_turns = 2  # its parts describe one turn: the plain forward serves
+    assert not BranchParallelForward.applies_to(build_model(turned.model))
     images, points = random_inputs(config, 2, seed=0)
     variables = random_variables(model, images[:1], points[:1], seed=0)
     plain = np.asarray(make_forward(model)(variables, images, points))

@@ -36,6 +36,16 @@ def _half_turn(points):
     return turned
 
 
+def _turn_gap(model, variables, images, points) -> float:
+    """How far the descriptors of the clouds and of their half turns lie apart (max abs)."""
+    forward = jax.jit(lambda v, i, p: model.apply(v, i, p))
+    return float(
+        np.abs(
+            forward(variables, images, points) - forward(variables, images, _half_turn(points))
+        ).max()
+    )
+
+
 def test_half_and_quarter_turns_only_swap_and_negate_coordinates():
     _, points = _frames()
     copies = np.asarray(turned_copies(points, 4))
@@ -60,14 +70,7 @@ def test_two_turns_make_every_descriptor_ignore_a_half_turn_of_the_cloud():
     for name in ("image", "points", "fusion"):
         np.testing.assert_allclose(branches[name], branches_t[name], atol=1e-5, err_msg=name)
     # The same weights with one turn (the paper's network) tell the two apart.
-    one, _ = _network(1)
-    plain = jax.jit(lambda v, i, p: one.apply(v, i, p))
-    assert (
-        np.abs(
-            plain(variables, images, points) - plain(variables, images, _half_turn(points))
-        ).max()
-        > 1e-2
-    )
+    assert _turn_gap(_network(1)[0], variables, images, points) > 1e-2
 
 
 def test_two_turns_average_the_one_turn_branches_of_both_clouds():
@@ -87,20 +90,8 @@ def test_two_turns_average_the_one_turn_branches_of_both_clouds():
 def test_the_point_baselines_take_turns_too(name):
     images, points = _frames(2)
     model, variables = _network(2, f"tiny+{name}")
-    forward = jax.jit(lambda v, i, p: model.apply(v, i, p))
-    np.testing.assert_allclose(
-        forward(variables, images, points),
-        forward(variables, images, _half_turn(points)),
-        atol=1e-5,
-    )
-    one, _ = _network(1, f"tiny+{name}")
-    plain = jax.jit(lambda v, i, p: one.apply(v, i, p))
-    assert (
-        np.abs(
-            plain(variables, images, points) - plain(variables, images, _half_turn(points))
-        ).max()
-        > 1e-3
-    )
+    assert _turn_gap(model, variables, images, points) < 1e-5
+    assert _turn_gap(_network(1, f"tiny+{name}")[0], variables, images, points) > 1e-3
 
 
 @pytest.mark.parametrize("turns", [0, -1])
