@@ -216,7 +216,7 @@ def _model_config(size: str) -> ml_collections.ConfigDict:
     m.num_neighbours = 32
     m.stage_dims = ((128, 128), (256, 256))
     m.fps_start_index = 0
-    # Describe the cloud also turned by 180 degrees (2) and average (models/lcpr.py; not in the
+    # Describe the cloud also turned by 180 degrees (2) and average (models/turns.py; not in the
     # paper, 1 = off): a revisit driven the other way then matches (README, "Two turns").
     m.point_turns = 1
     # External Transformer.
