@@ -73,17 +73,26 @@ def test_two_turns_make_every_descriptor_ignore_a_half_turn_of_the_cloud():
     assert _turn_gap(_network(1)[0], variables, images, points) > 1e-2
 
 
+# ~40 s of compiles (three networks); the invariance above stays in make test.
+@pytest.mark.slow
 def test_two_turns_average_the_one_turn_branches_of_both_clouds():
     """The point branch with two turns is the mean of the one-turn network's raw point
     descriptors of the cloud and of its half turn (same weights, eval mode)."""
     images, points = _frames(1)
     two, variables = _network(2)
     one, _ = _network(1)
-    raw = lambda m, p: m.apply(variables, images, p, False, method="_raw_descriptors")  # noqa: E731
-    both = raw(two, points)
-    mean = (raw(one, points)["points"] + raw(one, _half_turn(points))["points"]) / 2
+
+    def raw(model):  # jitted: eager FPS and kNN loops took ~60 s here
+        return jax.jit(lambda i, p: model.apply(variables, i, p, False, method="_raw_descriptors"))
+
+    both = raw(two)(images, points)
+    # Both clouds in one batch (the same images twice), so the one-turn network compiles once.
+    twice = np.concatenate([images, images])
+    single = raw(one)(twice, np.concatenate([points, _half_turn(points)]))
+    b = len(points)
+    mean = (single["points"][:b] + single["points"][b:]) / 2
     np.testing.assert_allclose(both["points"], mean, atol=1e-5)
-    np.testing.assert_allclose(both["image"], raw(one, points)["image"], atol=1e-6)
+    np.testing.assert_allclose(both["image"], single["image"][:b], atol=1e-6)
 
 
 @pytest.mark.parametrize("name", ["pointnetvlad", "late_fusion"])
