@@ -8,15 +8,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from lcpr_jax.errors import ConfigError
+from lcpr_jax.evaluation.point_draws import checked_draws
 
 
 def checked_point_turns(model_config) -> int:
-    """model.point_turns (1 when unset); ConfigError unless it is an integer >= 1."""
-    turns = model_config.get("point_turns", 1)
-    if isinstance(turns, bool) or not isinstance(turns, int) or turns < 1:
-        raise ConfigError(f"model.point_turns={turns!r}: expected an integer >= 1")
-    return turns
+    """model.point_turns (1 when unset); ConfigError unless it is an integer >= 1 (the
+    check eval.point_draws has)."""
+    return checked_draws(model_config.get("point_turns", 1), "model.point_turns")
 
 
 def turned_copies(points: jax.Array, turns: int) -> jax.Array:

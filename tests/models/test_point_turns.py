@@ -7,7 +7,7 @@ import pytest
 from configs import default
 from lcpr_jax.errors import ConfigError
 from lcpr_jax.models import build_model
-from lcpr_jax.models.lcpr import mean_over_turns, turned_copies
+from lcpr_jax.models.turns import mean_over_turns, turned_copies
 from lcpr_jax.train import state
 
 
