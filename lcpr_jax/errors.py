@@ -1,4 +1,5 @@
-"""Exception types the project raises for problems a user can fix."""
+"""Exception types the project raises for problems a user can fix, and the one value check
+modules of several layers share (`checked_count`)."""
 
 
 class LcprError(Exception):
@@ -23,3 +24,12 @@ class TrainingError(LcprError):
 
 class MissingPackageError(LcprError, ImportError):
     """An optional package (an extra of pyproject.toml) is needed here and not installed."""
+
+
+def checked_count(value, name: str) -> int:
+    """`value` when it is an integer >= 1 (a count: point draws, turns of the cloud), else
+    ConfigError naming `name`. It sits here, the lowest layer, because models and
+    evaluation both check such counts."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ConfigError(f"{name}: {value!r}, expected an integer >= 1")
+    return value

@@ -10,9 +10,9 @@ import numpy as np
 
 from lcpr_jax.data.preprocess import RESAMPLE_SEED, model_inputs, resample_points, resize_image
 from lcpr_jax.data.range_cache import range_image_params, supplied_extras
-from lcpr_jax.errors import ConfigError, DataError
+from lcpr_jax.errors import ConfigError, DataError, checked_count
 from lcpr_jax.evaluation import verify
-from lcpr_jax.evaluation.point_draws import checked_draws, normalised_mean
+from lcpr_jax.evaluation.point_draws import normalised_mean
 from lcpr_jax.evaluation.pose_graph import Loop
 from lcpr_jax.models.inputs import (
     RANGE_IMAGES,
@@ -83,7 +83,7 @@ class LoopDetector:
         from lcpr_jax.embed import BranchParallelForward, make_forward
 
         self.whitening = whitening
-        self.point_draws = checked_draws(point_draws, "loop detector point_draws")
+        self.point_draws = checked_count(point_draws, "loop detector point_draws")
 
         self.verify_top_k = int(verify_top_k)
         self.min_fitness = verify.DEFAULT_FITNESS if min_fitness is None else float(min_fitness)

@@ -14,19 +14,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from lcpr_jax.errors import ConfigError
+from lcpr_jax.errors import checked_count
 
 
 def point_draws(eval_config) -> int:
     """eval.point_draws (1 when unset); ConfigError when it is not a positive integer."""
-    return checked_draws(eval_config.get("point_draws", 1), "eval.point_draws")
-
-
-def checked_draws(draws, name: str) -> int:
-    """`draws` when it is an integer >= 1, else ConfigError naming `name`."""
-    if isinstance(draws, bool) or not isinstance(draws, int) or draws < 1:
-        raise ConfigError(f"{name}: {draws!r}, expected an integer >= 1")
-    return draws
+    return checked_count(eval_config.get("point_draws", 1), "eval.point_draws")
 
 
 def normalised_mean(rows) -> np.ndarray:

@@ -8,13 +8,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from lcpr_jax.evaluation.point_draws import checked_draws
+from lcpr_jax.errors import checked_count
 
 
 def checked_point_turns(model_config) -> int:
     """model.point_turns (1 when unset); ConfigError unless it is an integer >= 1 (the
     check eval.point_draws has)."""
-    return checked_draws(model_config.get("point_turns", 1), "model.point_turns")
+    return checked_count(model_config.get("point_turns", 1), "model.point_turns")
 
 
 def turned_copies(points: jax.Array, turns: int) -> jax.Array:
