@@ -100,7 +100,11 @@ def test_the_point_baselines_take_turns_too(name):
     images, points = _frames(2)
     model, variables = _network(2, f"tiny+{name}")
     assert _turn_gap(model, variables, images, points) < 1e-5
-    assert _turn_gap(_network(1, f"tiny+{name}")[0], variables, images, points) > 1e-3
+    # With one turn the network tells the two clouds apart, so the invariance above is the
+    # turns' doing. Checked for pointnetvlad only: late_fusion's point side is LCPR's point
+    # embedding, whose one-turn gap the LCPR test above checks (a third compile, ~20 s).
+    if name == "pointnetvlad":
+        assert _turn_gap(_network(1, f"tiny+{name}")[0], variables, images, points) > 1e-3
 
 
 @pytest.mark.parametrize("turns", [0, -1])
