@@ -12,7 +12,7 @@ from lcpr_jax.models.fusion_stage import IRFFN
 from lcpr_jax.models.netvlad import NeXtVLAD, l2_normalize
 from lcpr_jax.models.point_embed import PointEmbed, azimuth_order
 from lcpr_jax.models.transformer import TransformerEncoder
-from lcpr_jax.models.turns import mean_over_turns, turned_copies
+from lcpr_jax.models.turns import copies_over_turns, mean_over_turns, turned_copies
 
 BRANCHES = ("image", "points", "fusion")
 FUSION_STAGES = ("irffn", "concat")
@@ -172,7 +172,7 @@ class LCPRNet(nn.Module):
             raw = self.point_raw_part(point_tokens, train)
             out.update({name: mean_over_turns(v, turns) for name, v in raw.items()})
         if "fusion" in self.branches:
-            image_seq = jnp.tile(image_tokens, (turns, 1, 1))  # one copy a turn, turn-major
+            image_seq = copies_over_turns(image_tokens, turns)
             out["fusion"] = mean_over_turns(self.fusion_part(image_seq, point_seq, train), turns)
         return out
 

@@ -32,11 +32,29 @@ def turned_copies(points: jax.Array, turns: int) -> jax.Array:
         jnp.concatenate([(c * x - s * y)[..., None], (s * x + c * y)[..., None], rest], axis=-1)
         for c, s in zip(cos, sin, strict=True)
     ]
-    return jnp.concatenate(turned, axis=0)
+    return _turn_major(jnp.stack(turned))
+
+
+def copies_over_turns(values: jax.Array, turns: int) -> jax.Array:
+    """`[B, ...]` -> `[turns * B, ...]`: `turns` copies, turn-major (as turned_copies), for a
+    part that does not turn (the image tokens the fusion branch meets each turned cloud with)."""
+    if turns == 1:
+        return values
+    return _turn_major(jnp.broadcast_to(values[None], (turns,) + values.shape))
+
+
+def _turn_major(stacked: jax.Array) -> jax.Array:
+    """`[turns, B, ...]` -> `[turns * B, ...]`. A reshape, not a concatenation along the
+    batch: under a symbolic batch jax2onnx gives the concatenation of copies of `[b, ...]`
+    the batch b (not turns * b), and the ONNX export then breaks."""
+    return stacked.reshape((-1,) + stacked.shape[2:])
 
 
 def mean_over_turns(values: jax.Array, turns: int) -> jax.Array:
     """`[turns * B, ...]` (turn-major, as turned_copies) -> `[B, ...]`, the mean over turns."""
     if turns == 1:
         return values
-    return jnp.mean(values.reshape((turns, -1) + values.shape[1:]), axis=0)
+    # The batch spelled out, not -1: under a symbolic batch (export) jax cannot infer the
+    # -1 of (turns, -1) from turns * b, but it divides turns * b by turns.
+    batch = values.shape[0] // turns
+    return jnp.mean(values.reshape((turns, batch) + values.shape[1:]), axis=0)

@@ -28,8 +28,7 @@ def _frames():
     return generated_frames(16 - len(real)) + real
 
 
-def _check(variant, tmp_path):
-    config = config_for(variant)
+def _check(config, tmp_path):
     variables = variables_for(config)
     out = tmp_path / "export"
     card = export_variables(config, variables, out, {"step": 0, "which": "init"})
@@ -46,12 +45,24 @@ def _check(variant, tmp_path):
 
 @pytest.mark.slow
 def test_paper_size_lcpr(tmp_path):
-    card, diffs = _check("paper", tmp_path)
+    card, diffs = _check(config_for("paper"), tmp_path)
     print("paper", card["seconds"], diffs)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("baseline", BASELINES)
 def test_baseline(baseline, tmp_path):
-    card, diffs = _check(f"tiny+{baseline}", tmp_path)
+    card, diffs = _check(config_for(f"tiny+{baseline}"), tmp_path)
     print(baseline, card["seconds"], diffs)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("variant", ["tiny", "tiny+pointnetvlad", "tiny+late_fusion"])
+def test_two_turns_of_the_cloud(variant, tmp_path):
+    """model.point_turns=2 (README "Two turns of the cloud"): the export traces the turned
+    copies and their mean as the model runs them, at batch 1 and 16."""
+    config = config_for(variant)
+    with config.unlocked():
+        config.model.point_turns = 2
+    card, diffs = _check(config, tmp_path)
+    print(variant, "two turns", card["seconds"], diffs)
