@@ -24,6 +24,9 @@ ABLATIONS = {
     "fusion_only": dict(branches=("fusion",)),
     # Image + points branches concatenated, without any fusion branch.
     "concat": dict(branches=("image", "points")),
+    # Not in the paper: the points and fusion branches, without the image branch's third of
+    # the descriptor (the fusion branch still reads the image; README "Two turns of the cloud").
+    "points_fusion": dict(branches=("points", "fusion")),
     # Table V: parts of the External Transformer switched off.
     "no_interaction": dict(interaction=False),
     "concat_fusion": dict(fusion_stage="concat"),

@@ -26,6 +26,7 @@ def test_paper_sizes_match_design():
         ("lidar_only", "branches", ("points",)),
         ("fusion_only", "branches", ("fusion",)),
         ("concat", "branches", ("image", "points")),
+        ("points_fusion", "branches", ("points", "fusion")),
         ("paper+no_interaction", "interaction", False),
         ("tiny+concat_fusion", "fusion_stage", "concat"),
     ],

@@ -54,6 +54,7 @@ def test_dropout_draws_from_the_dropout_rng():
         ("lidar_only", ("points",)),
         ("fusion_only", ("fusion",)),
         ("concat", ("image", "points")),
+        ("points_fusion", ("points", "fusion")),
         ("no_interaction", ("image", "points", "fusion")),
         ("concat_fusion", ("image", "points", "fusion")),
     ],
