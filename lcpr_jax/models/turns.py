@@ -54,7 +54,4 @@ def mean_over_turns(values: jax.Array, turns: int) -> jax.Array:
     """`[turns * B, ...]` (turn-major, as turned_copies) -> `[B, ...]`, the mean over turns."""
     if turns == 1:
         return values
-    # The batch spelled out, not -1: under a symbolic batch (export) jax cannot infer the
-    # -1 of (turns, -1) from turns * b, but it divides turns * b by turns.
-    batch = values.shape[0] // turns
-    return jnp.mean(values.reshape((turns, batch) + values.shape[1:]), axis=0)
+    return jnp.mean(values.reshape((turns, -1) + values.shape[1:]), axis=0)
