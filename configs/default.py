@@ -462,6 +462,10 @@ def _eval_config() -> ml_collections.ConfigDict:
     # it, not measured there (kitti_bev.py sets its own).
     e.whiten_power = -0.25
     e.whiten_dims = 0
+    # The branch rows get "+ whitening" rows too, each branch whitened by its own fit on the
+    # training sequences (one embedding for all), so that the whitened fused descriptor is
+    # compared with whitened branches (README "4. Evaluate").
+    e.whiten_branches = True
     # Each network row describes a frame by the mean descriptor of point_draws random draws
     # of its scan's points (evaluation/point_draws.py; draw k is the cache of data.seed + k,
     # prepared beside the first; 1: the cache's one draw, as training sees it). 8, chosen

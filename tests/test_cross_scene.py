@@ -175,6 +175,23 @@ def test_whitened_rows_are_compared_with_whitened_rows():
     assert len(lines) == 3
 
 
+def test_whitened_lcpr_is_held_to_its_whitened_branches():
+    results = _fake_results()
+    for res in (*results["same"][:1], *results["winter"]):
+        m = res["methods"]
+        for row, lift in (("LCPR", 0.15), ("LCPR image branch", 0.1)):
+            m[row + " + whitening"] = {s: _metrics(r["max_f1"] + lift) for s, r in m[row].items()}
+    bench = bt.merge(_columns(), results)
+    assert "image branch + whitening" in bench["methods"]
+    lines = bt.targets(bench)
+    # LCPR + whitening (0.95, 0.85) against the whitened image branch (0.6, 0.8).
+    assert lines[1] == "LCPR + whitening mean >= each own branch + whitening on every column: met"
+    # Whitened branches are no rivals of the raw row (the raw target stays raw against raw).
+    assert all("+ whitening" not in c["row"] for c in bt.compare(bench))
+    bench["methods"]["image branch + whitening"]["winter"]["max_f1"] = 0.9
+    assert bt.targets(bench)[1].endswith("not met: winter (image branch + whitening 0.900 > 0.850)")
+
+
 def test_markdown_shows_mean_and_spread_the_rule_and_the_budget():
     bench = bt.merge(_columns(), _fake_results())
     bench["wall_time_s"] = 120.0

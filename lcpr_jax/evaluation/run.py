@@ -109,14 +109,24 @@ def _score_scan_context(caches: dict, sets: list[EvalSet], protocol: str, e) -> 
     return out
 
 
-def _fit_whitening(
-    data_config, e, forward, variables, caches: dict, embedded: dict, progress: bool, draws: int = 1
+def _fit_whitenings(
+    data_config,
+    e,
+    forward,
+    variables,
+    caches: dict,
+    embedded: dict,
+    progress: bool,
+    draws: int = 1,
+    keys=("full",),
 ):
-    """A network's Whitening fitted on its data_config.train_sequences (e.whiten_power,
-    e.whiten_dims), or None with a note when the config names no training sequence or
-    they cannot be read.
+    """{key: Whitening} for each of `forward`'s outputs `keys` ("full", a branch), fitted on
+    the network's descriptors of data_config.train_sequences (e.whiten_power, e.whiten_dims)
+    embedded once for all keys; None with a note when the config names no training sequence
+    or they cannot be read.
     `caches`: sequences already open (tests inject theirs); the rest are opened here.
-    `embedded`: {sequence: [N, D]} this network's descriptors already computed (not redone).
+    `embedded`: {sequence: {key: [N, D]}} this network's descriptors already computed (not
+    redone).
     `draws`: eval.point_draws, so that the whitening is fitted on the descriptors it whitens."""
     from lcpr_jax.data.pipeline import ensure_caches
     from lcpr_jax.evaluation.point_draws import open_draws
@@ -152,8 +162,15 @@ def _fit_whitening(
         progress,
         extra_draws,
     )
-    train = np.concatenate([embedded[n] if n in embedded else descs[n]["full"] for n in names])
-    return fit_whitening(train, float(e.whiten_power), int(e.get("whiten_dims", 0)))
+    power, dims = float(e.whiten_power), int(e.get("whiten_dims", 0))
+    return {
+        key: fit_whitening(
+            np.concatenate([(embedded[n] if n in embedded else descs[n])[key] for n in names]),
+            power,
+            dims,
+        )
+        for key in keys
+    }
 
 
 def _check_lidar_only(model, caches: dict, model_config) -> None:
@@ -290,35 +307,46 @@ def evaluate(
     _say(f"embedding {', '.join(needed)} with {primary}{drawn}", progress)
     descs = _embed_all(forward, variables, caches, config.data, e.batch_size, progress, extra_draws)
     descs_primary = {n: d["full"] for n, d in descs.items()}
-    scores[primary] = _score(descs_primary, caches, sets, protocol, e)
     fitted = {} if whitenings is None else whitenings
     whiten = float(e.get("whiten_power", 0.0)) != 0.0
 
-    def add_whitened_row(row, data_config, row_forward, row_variables, row_caches, row_descs):
-        """Scores `row` + WHITENED_ROW: the row's own descriptors whitened by a fit on its
-        own training sequences, so that every network row gets the same post-processing.
-        Returns the Whitening (None: no such row)."""
-        if row not in fitted:
-            fitted[row] = _fit_whitening(
-                data_config, e, row_forward, row_variables, row_caches, row_descs, progress, draws
-            )
-        w = fitted[row]
-        if w is not None:
-            white = {n: w(d) for n, d in row_descs.items()}
-            scores[row + WHITENED_ROW] = _score(white, row_caches, sets, protocol, e)
-        return w
+    def whiten_rows(rows, data_config, row_forward, row_variables, row_caches, row_descs):
+        """The Whitening of each of `rows` ({row name: forward output key}), fitted on the
+        row's own descriptors of its own training sequences (all keys from one embedding)
+        unless an earlier call fitted it, so that every whitened row gets the same
+        post-processing. {row: Whitening or None (no such row)}."""
+        todo = {row: key for row, key in rows.items() if row not in fitted}
+        if todo:
+            fits = _fit_whitenings(
+                data_config, e, row_forward, row_variables, row_caches, row_descs, progress,
+                draws, tuple(todo.values()),
+            )  # fmt: skip
+            fitted.update({row: None if fits is None else fits[key] for row, key in todo.items()})
+        return {row: fitted[row] for row in rows}
 
-    whitening = None
-    if whiten:
-        whitening = add_whitened_row(
-            primary, config.data, forward, variables, caches, descs_primary
-        )
-    if with_branches:
-        for b in model_branches:
-            per_seq = {n: d[b] for n, d in descs.items()}
-            scores[f"{base} {BRANCH_LABELS.get(b, b)}{suffix}"] = _score(
-                per_seq, caches, sets, protocol, e
-            )
+    def add_row(row, key, white, row_descs, row_caches):
+        """Scores `row` (output `key` of `row_descs`), then row + WHITENED_ROW when `white`."""
+        per_seq = {n: d[key] for n, d in row_descs.items()}
+        scores[row] = _score(per_seq, row_caches, sets, protocol, e)
+        if white is not None:
+            whitened = {n: white(d) for n, d in per_seq.items()}
+            scores[row + WHITENED_ROW] = _score(whitened, row_caches, sets, protocol, e)
+
+    branch_rows = (
+        {f"{base} {BRANCH_LABELS.get(b, b)}{suffix}": b for b in model_branches}
+        if with_branches
+        else {}
+    )
+    # The branch rows are whitened too (eval.whiten_branches), each by its own fit, so that
+    # "LCPR + whitening" meets its branches alike.
+    to_whiten = {primary: "full"}
+    if e.get("whiten_branches", True):
+        to_whiten.update(branch_rows)
+    white = whiten_rows(to_whiten, config.data, forward, variables, caches, descs) if whiten else {}
+    whitening = white.get(primary)
+    add_row(primary, "full", whitening, descs, caches)
+    for row, b in branch_rows.items():
+        add_row(row, b, white.get(row), descs, caches)
     if checkpoint != "none":
         _say("embedding with the untrained network", progress)
         raw = _embed_all(
@@ -342,10 +370,14 @@ def evaluate(
         run_descs = _embed_all(
             run_fwd, run_variables, run_caches, run_config.data, e.batch_size, progress, run_draws
         )
-        per_seq = {n: d["full"] for n, d in run_descs.items()}
-        scores[label] = _score(per_seq, run_caches, sets, protocol, e)
-        if whiten:
-            add_whitened_row(label, run_config.data, run_fwd, run_variables, run_caches, per_seq)
+        run_white = (
+            whiten_rows(
+                {label: "full"}, run_config.data, run_fwd, run_variables, run_caches, run_descs
+            )
+            if whiten
+            else {}
+        )
+        add_row(label, "full", run_white.get(label), run_descs, run_caches)
 
     if scan_context:
         _say("Scan Context", progress)

@@ -235,7 +235,8 @@ def targets(bench: dict) -> list[str]:
     """Issue 15's targets on the means (not the spread rule): the fused descriptor at least
     each of its own branches and the untrained network on every column; at least every
     learned baseline on at least 4 of 5 columns (all but one in general); and where the table
-    has "LCPR + whitening", that row against each baseline's "+ whitening" row alike."""
+    has "LCPR + whitening", that row against its branches' and each baseline's "+ whitening"
+    rows alike."""
     methods = bench["methods"]
     if PRIMARY not in methods:
         return []
@@ -252,6 +253,20 @@ def targets(bench: dict) -> list[str]:
         "fused mean >= each own branch and the untrained network on every column: "
         + ("met" if not misses else "not met: " + "; ".join(misses))
     ]
+    # Whitened against whitened branches (eval.whiten_branches), where the table has them.
+    white_own = [r + WHITENED_ROW for r in OWN_BRANCHES if r + WHITENED_ROW in methods]
+    if WHITENED in methods and white_own:
+        mine = methods[WHITENED]
+        misses = [
+            f"{c} ({r} {methods[r][c]['max_f1']:.3f} > {mine[c]['max_f1']:.3f})"
+            for c in cols
+            for r in white_own
+            if c in mine and c in methods[r] and methods[r][c]["max_f1"] > mine[c]["max_f1"] + EPS
+        ]
+        lines.append(
+            f"{WHITENED} mean >= each own branch + whitening on every column: "
+            + ("met" if not misses else "not met: " + "; ".join(misses))
+        )
     need = max(len(cols) - 1, 1)
 
     def against(mine: str, ours: dict, row: str) -> str:

@@ -18,6 +18,7 @@ from lcpr_jax.runs.config_store import write_config
 from tests.evaluation.toy import ToyNet
 
 REPO = Path(__file__).resolve().parents[2]
+BRANCH_ROWS = ("LCPR image branch", "LCPR point branch", "LCPR fusion branch")
 
 
 def _tiny_cache(tmp_path, config, n=64):
@@ -287,7 +288,7 @@ def test_runs_rows_get_their_own_whitening_once(tmp_path):
     results = evaluate(config, workdir, "best", caches={"00": train, "01": query}, **kwargs)
     methods = results["methods"]
     assert list(methods)[-2:] == ["tiny+lidar_only", "tiny+lidar_only + whitening"]
-    assert set(fits) == {"LCPR", "tiny+lidar_only"}
+    assert set(fits) == {"LCPR", *BRANCH_ROWS, "tiny+lidar_only"}
     # The run's row scored by hand: its own training descriptors fit its whitening.
     white = fit_whitening(embed_sequence(model, other_vars, train, config.data, 16, False), -0.5)
     q = white(embed_sequence(model, other_vars, query, config.data, 16, False))
@@ -300,3 +301,42 @@ def test_runs_rows_get_their_own_whitening_once(tmp_path):
     again = evaluate(config, workdir, "best", caches={"01": query}, **kwargs)["methods"]
     for row in ("LCPR + whitening", "tiny+lidar_only + whitening"):
         assert again[row]["01"] == methods[row]["01"]
+
+
+def test_branch_rows_get_their_own_whitening(tmp_path):
+    """Each branch row is whitened by a fit on that branch's own training descriptors, so
+    that "LCPR + whitening" meets its branches alike; eval.whiten_branches=False: raw only."""
+    from lcpr_jax.retrieval import metrics
+    from lcpr_jax.retrieval.whitening import fit_whitening
+
+    config, train, query, model = _whitened_setup(tmp_path, -0.5)
+    variables = model.init(jax.random.key(1), *_init_frame(config))
+    _save_best(tmp_path / "run", config, variables)
+    kwargs = dict(caches={"00": train, "01": query}, scan_context=False, progress=False)
+    methods = evaluate(config, tmp_path / "run", "best", model=model, **kwargs)["methods"]
+    assert list(methods) == [
+        "LCPR",
+        "LCPR + whitening",
+        *(r for row in BRANCH_ROWS for r in (row, row + " + whitening")),
+        "LCPR (untrained)",
+    ]
+
+    def points_branch(cache):
+        out = model.apply(
+            variables,
+            np.asarray(cache.images, np.float32),
+            np.asarray(cache.points, np.float32),
+            method="branch_descriptors",
+        )
+        return np.asarray(out["points"])
+
+    q = fit_whitening(points_branch(train), -0.5)(points_branch(query))
+    e = config.eval
+    expected = metrics.loop_closure_pr(q, np.asarray(query.positions), e.d_pos, e.min_gap)
+    got = methods["LCPR point branch + whitening"]["01"]
+    assert got["max_f1"] == pytest.approx(expected.max_f1, abs=1e-6)
+    assert got["threshold_at_max_f1"] == pytest.approx(expected.threshold_at_max_f1, abs=1e-5)
+    config.eval.whiten_branches = False
+    raw_only = evaluate(config, tmp_path / "run", "best", model=model, **kwargs)["methods"]
+    assert [r for r in raw_only if r.endswith(" + whitening")] == ["LCPR + whitening"]
+    assert raw_only["LCPR point branch"] == methods["LCPR point branch"]
