@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -10,7 +9,7 @@ import numpy as np
 
 from lcpr_jax.data.preprocess import RESAMPLE_SEED, model_inputs, resample_points, resize_image
 from lcpr_jax.data.range_cache import range_image_params, supplied_extras
-from lcpr_jax.errors import ConfigError, DataError, checked_count
+from lcpr_jax.errors import DataError, checked_count
 from lcpr_jax.evaluation import verify
 from lcpr_jax.evaluation.point_draws import normalised_mean
 from lcpr_jax.evaluation.pose_graph import Loop
@@ -22,7 +21,12 @@ from lcpr_jax.models.inputs import (
     takes,
 )
 from lcpr_jax.ops.range_image import project
-from lcpr_jax.retrieval.whitening import WHITENED_ROW
+from lcpr_jax.runs.saved_evaluation import (
+    has_saved_whitening,
+    saved_point_draws,
+    saved_threshold,
+    saved_whitening,
+)
 
 
 @dataclass(frozen=True)
@@ -173,31 +177,55 @@ class LoopDetector:
         )
 
     @classmethod
-    def from_export(cls, path, threshold=None, min_gap: int = 50, whitening=None):
+    def from_export(
+        cls,
+        path,
+        threshold=None,
+        min_gap: int = 50,
+        whitening=None,
+        point_draws: int | None = None,
+    ):
         """A detector on an export of `python -m lcpr_jax.export` (no model code).
 
         path: the export folder or its `descriptor.jaxexport` (run by JAX), or its
         `descriptor.onnx` (run by onnxruntime); model.json beside it gives the
-        preprocessing. threshold None: every best match is returned (the "+ whitening"
-        row's threshold goes with a whitening). whitening: the run's eval/whitening.npz
-        (a path or a retrieval.whitening.Whitening), applied after the exported network.
+        preprocessing and what evaluate.py found for the exported checkpoint (its
+        "evaluation" section, written when the run was evaluated before the export).
+        whitening: a whitening.npz path or a retrieval.whitening.Whitening, applied after
+        the exported network; None (default): the export's own whitening.npz when it has
+        one; False: none.
+        threshold None: the evaluated max-F1 threshold of the descriptor as it is then
+        used (whitened or not); none recorded: every best match is returned.
+        point_draws None: the draws of the points the threshold was found with (1 when
+        none is recorded).
         """
+        from lcpr_jax.export import load
+        from lcpr_jax.export.model_card import data_config, evaluated, read_card
+        from lcpr_jax.export.onnx_artifact import OnnxDescriptor
         from lcpr_jax.retrieval.whitening import Whitening, load_whitening
 
-        if whitening is not None and not isinstance(whitening, Whitening):
-            whitening = load_whitening(whitening)
-        from pathlib import Path
-
-        from lcpr_jax.export import load
-        from lcpr_jax.export.model_card import data_config, read_card
-        from lcpr_jax.export.onnx_artifact import OnnxDescriptor
-
-        data = data_config(read_card(path))
+        card = read_card(path)
+        settings = evaluated(card)
+        folder = Path(path) if Path(path).is_dir() else Path(path).parent
+        if whitening is None and settings["whitening"] is not None:
+            whitening = folder / settings["whitening"]["file"]
+        if whitening is not None and whitening is not False:
+            if not isinstance(whitening, Whitening):
+                whitening = load_whitening(whitening)
+        else:
+            whitening = None
+        if threshold is None:
+            white = settings["whitening"]
+            threshold = (
+                settings["threshold"] if whitening is None else (white or {}).get("threshold")
+            )
+        if point_draws is None:
+            point_draws = settings["point_draws"]
+        options = dict(whitening=whitening, point_draws=point_draws)
+        data = data_config(card)
         if Path(path).suffix == ".onnx":
             run = OnnxDescriptor(path)
-            detector = cls(
-                lambda v, *a, **k: None, {}, data, threshold, min_gap, whitening=whitening
-            )
+            detector = cls(lambda v, *a, **k: None, {}, data, threshold, min_gap, **options)
             # onnxruntime runs outside jit: replace the jitted forward, same signature.
             detector._forward = lambda _v, images, points, **extra: run(
                 images, points, *extra.values()
@@ -205,7 +233,7 @@ class LoopDetector:
             return detector
         exported = load(path)
         forward = lambda _v, images, points, **extra: exported(images, points, *extra.values())  # noqa: E731
-        return cls(forward, {}, data, threshold, min_gap, whitening=whitening)
+        return cls(forward, {}, data, threshold, min_gap, **options)
 
     def __len__(self) -> int:
         return self._count
@@ -339,63 +367,3 @@ def pool_draws(rows) -> np.ndarray:
     the normalised mean of its point draws' rows, as evaluate.py pools a cache's."""
     rows = np.asarray(rows)
     return rows[0].astype(np.float32) if len(rows) == 1 else normalised_mean(rows)
-
-
-def saved_threshold(workdir, whitened: bool = False) -> float | None:
-    """The full descriptor's max-F1 threshold in `workdir/eval/results.json`, if evaluated
-    (`whitened`: its "+ whitening" row's)."""
-    results = _saved_results(workdir)
-    try:
-        primary = results["primary"] + (WHITENED_ROW if whitened else "")
-        values = [
-            r["threshold_at_max_f1"]
-            for r in results["methods"][primary].values()
-            if r.get("threshold_at_max_f1") is not None
-        ]
-    except (KeyError, TypeError):
-        return None
-    return float(np.mean(values)) if values else None
-
-
-def _saved_results(workdir) -> dict:
-    """`workdir/eval/results.json`, or {} when there is none or it is unreadable."""
-    file = Path(workdir) / "eval" / "results.json"
-    try:
-        return json.loads(file.read_text()) if file.is_file() else {}
-    except json.JSONDecodeError:
-        return {}
-
-
-def saved_point_draws(workdir, which: str) -> int:
-    """The eval.point_draws evaluate.py used for checkpoint `which` of `workdir` (1 when
-    it evaluated another checkpoint, or none)."""
-    results = _saved_results(workdir)
-    if str(results.get("checkpoint")) != str(which):
-        return 1
-    return int(results.get("point_draws", 1))
-
-
-def has_saved_whitening(workdir, which: str) -> bool:
-    """Whether evaluate.py fitted a whitening for checkpoint `which` of `workdir`."""
-    results = _saved_results(workdir)
-    return "whitening" in results and str(results.get("checkpoint")) == str(which)
-
-
-def saved_whitening(workdir, which: str):
-    """The Whitening evaluate.py fitted for checkpoint `which` of `workdir`; ConfigError
-    naming the file when there is none, or when it was fitted for another checkpoint."""
-    from lcpr_jax.retrieval.whitening import load_whitening
-
-    file = Path(workdir) / "eval" / "results.json"
-    results = _saved_results(workdir)
-    if "whitening" not in results:
-        raise ConfigError(
-            f"{file}: no whitening was fitted; run evaluate.py --workdir {workdir} "
-            f"--checkpoint {which} --config.eval.whiten_power=-0.25 first"
-        )
-    if str(results.get("checkpoint")) != str(which):
-        raise ConfigError(
-            f"{file}: the whitening was fitted for checkpoint {results.get('checkpoint')}, "
-            f"not {which}; evaluate checkpoint {which} with eval.whiten_power set"
-        )
-    return load_whitening(Path(workdir) / "eval" / results["whitening"]["file"])

@@ -53,8 +53,15 @@ def preprocessing(config) -> dict:
     }
 
 
-def build_card(config, spec: DescriptorSpec, checkpoint: dict, files: dict) -> dict:
-    """The model.json contents for an export of `config` (checkpoint: step and source)."""
+# The "evaluation" section of an export whose checkpoint evaluate.py never scored.
+NOT_EVALUATED = {"point_draws": 1, "threshold": None, "whitening": None, "results": None}
+
+
+def build_card(
+    config, spec: DescriptorSpec, checkpoint: dict, files: dict, evaluation: dict | None = None
+) -> dict:
+    """The model.json contents for an export of `config` (checkpoint: step and source;
+    evaluation: what evaluate.py found for it, as NOT_EVALUATED's keys)."""
     inputs = [{"name": s.name, "shape": ["b", *s.shape], "dtype": s.dtype} for s in spec.inputs]
     return {
         "format": FORMAT,
@@ -73,6 +80,10 @@ def build_card(config, spec: DescriptorSpec, checkpoint: dict, files: dict) -> d
         | {"range_image": config.data.get("range_image", ml_collections.ConfigDict()).to_dict()},
         "config_fingerprint": config_fingerprint(config),
         "checkpoint": checkpoint,
+        # The detector's defaults (LoopDetector.from_export): the evaluated threshold is only
+        # right for the descriptor it was found with, K draws of the points averaged (draw k
+        # resampled with seed [seed, k] for k >= 1) and, for the whitened one, the whitening.
+        "evaluation": NOT_EVALUATED if evaluation is None else evaluation,
         "files": files,
     }
 
@@ -105,3 +116,8 @@ def data_config(card: dict) -> ml_collections.ConfigDict:
     d = dict(card["data"])
     d["image_size"] = tuple(d["image_size"])
     return ml_collections.ConfigDict(d)
+
+
+def evaluated(card: dict) -> dict:
+    """The card's "evaluation" section (NOT_EVALUATED for an export older than it)."""
+    return {**NOT_EVALUATED, **card.get("evaluation", {})}

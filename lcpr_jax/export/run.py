@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -15,9 +16,17 @@ from lcpr_jax.export.jax_artifact import JAX_FILE, PLATFORMS, export_jax, write_
 from lcpr_jax.export.model_card import build_card, write_card
 from lcpr_jax.export.onnx_artifact import ONNX_FILE, OPSET, export_onnx
 from lcpr_jax.export.substitute import SUBSTITUTED
+from lcpr_jax.retrieval.whitening import WHITENING_FILE
 
 # Imported from where it lives today (another change moves it to a lower package).
 from lcpr_jax.runs.checkpoints import BEST_DIR, LATEST_DIR, load_variables
+from lcpr_jax.runs.saved_evaluation import (
+    has_saved_whitening,
+    saved_point_draws,
+    saved_results,
+    saved_threshold,
+    saved_whitening_file,
+)
 
 FORMATS = ("jax", "onnx")
 
@@ -34,9 +43,37 @@ def checkpoint_step(workdir: str | os.PathLike, which: str) -> int:
     raise CheckpointError(f"{workdir}: no checkpoint found; train first or check --workdir")
 
 
-def export_variables(config, variables, out, checkpoint: dict, formats=FORMATS) -> dict:
+def evaluation_section(workdir, which: str, out: Path) -> dict | None:
+    """model.json's "evaluation" section from what evaluate.py recorded for checkpoint
+    `which` of `workdir` (None when it scored another checkpoint, or none); its whitening
+    is copied into `out` so that the export is whole without the workdir."""
+    results = saved_results(workdir)
+    if str(results.get("checkpoint")) != str(which):
+        return None
+    whitening = None
+    if has_saved_whitening(workdir, which):
+        out.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(saved_whitening_file(workdir, which), out / WHITENING_FILE)
+        whitening = {
+            "file": WHITENING_FILE,
+            "threshold": saved_threshold(workdir, whitened=True),
+            "power": results["whitening"].get("power"),
+            "format": "numpy .npz: x -> normalise((x - mean) @ projection)",
+        }
+    return {
+        "point_draws": saved_point_draws(workdir, which),
+        "threshold": saved_threshold(workdir),
+        "whitening": whitening,
+        "results": str((Path(workdir) / "eval" / "results.json").absolute()),
+    }
+
+
+def export_variables(
+    config, variables, out, checkpoint: dict, formats=FORMATS, evaluation: dict | None = None
+) -> dict:
     """Writes the artefacts of `formats` and model.json into `out`; returns model.json's dict
-    (with "seconds": the time each artefact took)."""
+    (with "seconds": the time each artefact took). evaluation: model.json's section of it
+    (evaluation_section)."""
     bad = [f for f in formats if f not in FORMATS]
     if bad or not formats:
         raise ValueError(f"export formats {list(formats)}: expected a subset of {list(FORMATS)}")
@@ -68,7 +105,7 @@ def export_variables(config, variables, out, checkpoint: dict, formats=FORMATS) 
             "converter": f"jax2onnx {version('jax2onnx')}",
             "rewritten_for_export": SUBSTITUTED,
         }
-    card = build_card(config, spec, checkpoint, files)
+    card = build_card(config, spec, checkpoint, files, evaluation)
     write_card(card, out)
     return card | {"seconds": seconds}
 
@@ -78,10 +115,12 @@ def export_checkpoint(workdir, which: str = "best", out=None, formats=FORMATS) -
     `out` (default `workdir/export`)."""
     config, variables = load_variables(workdir, which)
     step = checkpoint_step(workdir, which)
+    out = Path(workdir) / "export" if out is None else Path(out)
+    # Before the fallback below: evaluate.py records the checkpoint as it was asked for.
+    evaluation = evaluation_section(workdir, which, out)
     if which == "best" and not any(Path(workdir, BEST_DIR).glob("[0-9]*")):
         which = "latest"  # load_variables fell back (and said so)
-    out = Path(workdir) / "export" if out is None else Path(out)
     checkpoint = {"workdir": str(Path(workdir).absolute()), "which": which, "step": step}
-    card = export_variables(config, variables, out, checkpoint, formats)
+    card = export_variables(config, variables, out, checkpoint, formats, evaluation)
     print(f"exported step {step} of {workdir} to {out}: {sorted(card['files'])}", file=sys.stderr)
     return card

@@ -12,9 +12,9 @@ import pytest
 
 from configs.default import get_config
 from lcpr_jax.data.cache import write_sequence_cache
-from lcpr_jax.evaluation.loop_detector import saved_threshold
 from lcpr_jax.evaluation.run import evaluate
 from lcpr_jax.runs.config_store import write_config
+from lcpr_jax.runs.saved_evaluation import saved_threshold
 from tests.evaluation.toy import ToyNet
 
 REPO = Path(__file__).resolve().parents[2]
@@ -189,8 +189,8 @@ def test_evaluate_split_protocol_with_database_and_query_sequences(tmp_path):
 
 def test_whitening_row_file_and_what_the_loop_detector_reads(tmp_path):
     from lcpr_jax.errors import ConfigError
-    from lcpr_jax.evaluation.loop_detector import has_saved_whitening, saved_whitening
     from lcpr_jax.retrieval.whitening import fit_whitening
+    from lcpr_jax.runs.saved_evaluation import has_saved_whitening, saved_whitening
 
     config, train, query, model = _whitened_setup(tmp_path, -0.5)
     frame = _init_frame(config)
@@ -238,8 +238,8 @@ def test_whitening_row_file_and_what_the_loop_detector_reads(tmp_path):
 
 def test_whitening_reuses_an_evaluated_training_sequence(tmp_path):
     from lcpr_jax.embed import embed_sequence
-    from lcpr_jax.evaluation.loop_detector import saved_whitening
     from lcpr_jax.retrieval.whitening import fit_whitening
+    from lcpr_jax.runs.saved_evaluation import saved_whitening
 
     config = get_config("tiny")
     config.eval.min_gap = 8

@@ -45,3 +45,69 @@ def test_a_saved_whitening_goes_with_the_export(tiny_export, tmp_path):
     # Whitening amplifies the small directions: allow a few times the export's tolerance.
     assert np.abs(on_onnx.descriptors - trained.descriptors).max() < 20 * TOLERANCE
     np.testing.assert_allclose(np.linalg.norm(on_onnx.descriptors, axis=1), 1.0, atol=1e-5)
+
+
+def _evaluated_run(workdir, config, variables):
+    """A run as evaluate.py leaves it for checkpoint best: results.json with 3 point draws,
+    a raw and a whitened threshold, and its whitening.npz (fitted on random descriptors)."""
+    import json
+
+    from lcpr_jax.retrieval.whitening import fit_whitening
+    from tests.export.conftest import write_run
+
+    write_run(workdir, config, variables)
+    (workdir / "eval").mkdir()
+    fit_whitening(np.random.default_rng(0).normal(size=(200, 96)), -0.5).save(
+        workdir / "eval" / "whitening.npz"
+    )
+    rows = {"LCPR": 0.7, "LCPR + whitening": 0.9}
+    results = {
+        "checkpoint": "best",
+        "point_draws": 3,
+        "primary": "LCPR",
+        "methods": {row: {"02": {"threshold_at_max_f1": t}} for row, t in rows.items()},
+        "whitening": {"file": "whitening.npz", "power": -0.5},
+    }
+    (workdir / "eval" / "results.json").write_text(json.dumps(results))
+
+
+def test_the_export_carries_what_the_evaluation_found(tmp_path):
+    """model.json records the evaluated draws, thresholds and whitening (copied beside the
+    files), and from_export's defaults then run the detector from_checkpoint runs."""
+    from lcpr_jax.export.model_card import read_card
+    from lcpr_jax.export.run import export_checkpoint
+    from tests.export.frames import config_for, variables_for
+
+    config = config_for("tiny")
+    variables = variables_for(config)
+    workdir = tmp_path / "run"
+    _evaluated_run(workdir, config, variables)
+    out = tmp_path / "export"
+    export_checkpoint(workdir, "best", out, formats=("jax",))
+    section = read_card(out)["evaluation"]
+    assert section["point_draws"] == 3 and section["threshold"] == 0.7
+    assert section["whitening"]["file"] == "whitening.npz"
+    assert section["whitening"]["threshold"] == 0.9
+    assert (out / "whitening.npz").read_bytes() == (workdir / "eval/whitening.npz").read_bytes()
+
+    trained = LoopDetector.from_checkpoint(workdir, min_gap=2)
+    exported = LoopDetector.from_export(out, min_gap=2)
+    raw = LoopDetector.from_export(out, min_gap=2, whitening=False)
+    assert trained.point_draws == exported.point_draws == raw.point_draws == 3
+    assert trained.threshold == exported.threshold == 0.9 and raw.threshold == 0.7
+    assert exported.whitening is not None and raw.whitening is None
+    for image, scan in generated_frames(3, seed=13):
+        for detector in (trained, exported, raw):
+            detector.add(image, scan)
+    # Whitening amplifies the small directions: allow a few times the export's tolerance.
+    assert np.abs(exported.descriptors - trained.descriptors).max() < 20 * TOLERANCE
+    assert np.abs(raw.descriptors - exported.descriptors).max() > 0.01
+
+
+def test_an_export_of_an_unevaluated_run_says_so(tiny_export):
+    from lcpr_jax.export.model_card import NOT_EVALUATED, read_card
+
+    assert read_card(tiny_export.out)["evaluation"] == NOT_EVALUATED
+    detector = LoopDetector.from_export(tiny_export.out, min_gap=2)
+    assert detector.threshold is None and detector.point_draws == 1
+    assert detector.whitening is None

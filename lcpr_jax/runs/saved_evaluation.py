@@ -1,0 +1,78 @@
+"""What evaluate.py recorded for a run's checkpoint in `workdir/eval/results.json`: the
+max-F1 thresholds, the number of point draws and the whitening. The loop detector and the
+export read them, so that a detector runs the descriptor its threshold was found with."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from lcpr_jax.errors import ConfigError
+from lcpr_jax.retrieval.whitening import WHITENED_ROW
+
+
+def saved_results(workdir) -> dict:
+    """`workdir/eval/results.json`, or {} when there is none or it is unreadable."""
+    file = Path(workdir) / "eval" / "results.json"
+    try:
+        return json.loads(file.read_text()) if file.is_file() else {}
+    except json.JSONDecodeError:
+        return {}
+
+
+def saved_threshold(workdir, whitened: bool = False) -> float | None:
+    """The full descriptor's max-F1 threshold in `workdir/eval/results.json`, if evaluated
+    (`whitened`: its "+ whitening" row's)."""
+    results = saved_results(workdir)
+    try:
+        primary = results["primary"] + (WHITENED_ROW if whitened else "")
+        values = [
+            r["threshold_at_max_f1"]
+            for r in results["methods"][primary].values()
+            if r.get("threshold_at_max_f1") is not None
+        ]
+    except (KeyError, TypeError):
+        return None
+    return float(np.mean(values)) if values else None
+
+
+def saved_point_draws(workdir, which: str) -> int:
+    """The eval.point_draws evaluate.py used for checkpoint `which` of `workdir` (1 when
+    it evaluated another checkpoint, or none)."""
+    results = saved_results(workdir)
+    if str(results.get("checkpoint")) != str(which):
+        return 1
+    return int(results.get("point_draws", 1))
+
+
+def has_saved_whitening(workdir, which: str) -> bool:
+    """Whether evaluate.py fitted a whitening for checkpoint `which` of `workdir`."""
+    results = saved_results(workdir)
+    return "whitening" in results and str(results.get("checkpoint")) == str(which)
+
+
+def saved_whitening_file(workdir, which: str) -> Path:
+    """The whitening.npz evaluate.py fitted for checkpoint `which` of `workdir`; ConfigError
+    naming the file when there is none, or when it was fitted for another checkpoint."""
+    file = Path(workdir) / "eval" / "results.json"
+    results = saved_results(workdir)
+    if "whitening" not in results:
+        raise ConfigError(
+            f"{file}: no whitening was fitted; run evaluate.py --workdir {workdir} "
+            f"--checkpoint {which} --config.eval.whiten_power=-0.25 first"
+        )
+    if str(results.get("checkpoint")) != str(which):
+        raise ConfigError(
+            f"{file}: the whitening was fitted for checkpoint {results.get('checkpoint')}, "
+            f"not {which}; evaluate checkpoint {which} with eval.whiten_power set"
+        )
+    return Path(workdir) / "eval" / results["whitening"]["file"]
+
+
+def saved_whitening(workdir, which: str):
+    """The Whitening of saved_whitening_file (same errors)."""
+    from lcpr_jax.retrieval.whitening import load_whitening
+
+    return load_whitening(saved_whitening_file(workdir, which))
