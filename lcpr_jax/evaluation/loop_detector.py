@@ -209,16 +209,13 @@ class LoopDetector:
         folder = Path(path) if Path(path).is_dir() else Path(path).parent
         if whitening is None and settings["whitening"] is not None:
             whitening = folder / settings["whitening"]["file"]
-        if whitening is not None and whitening is not False:
-            if not isinstance(whitening, Whitening):
-                whitening = load_whitening(whitening)
-        else:
+        if whitening is False:
             whitening = None
+        elif whitening is not None and not isinstance(whitening, Whitening):
+            whitening = load_whitening(whitening)
         if threshold is None:
-            white = settings["whitening"]
-            threshold = (
-                settings["threshold"] if whitening is None else (white or {}).get("threshold")
-            )
+            saved_white = settings["whitening"] or {}
+            threshold = settings["threshold"] if whitening is None else saved_white.get("threshold")
         if point_draws is None:
             point_draws = settings["point_draws"]
         options = dict(whitening=whitening, point_draws=point_draws)
