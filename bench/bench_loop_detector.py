@@ -26,6 +26,9 @@ Tried and removed (issue 18, branch speed3): a forward that also split the point
 between the two threads (each grouping stage's centres, each encoder layer's tokens, the
 fusion tail's tokens; same descriptors within 2e-7) was slower than BranchParallelForward
 both shared (embed median 62.1 against 54.7 ms at load 3.5) and idle (49.1 against 44.5 ms).
+With `--point-draws K` the K rows of a frame share its image, and BranchParallelForward runs
+the image part on one of them (`one_image`); the row's `embed_image_each_draw_ms` times the
+same frame with the image part run for every row, alternated frame by frame.
 Run under `scripts/with_jemalloc.sh` (as `make bench` does) to spare the forward's ~500
 page faults a call; the row's `malloc` says which allocator ran.
 """
@@ -111,19 +114,19 @@ def bench(
             return None
         images, points = det.preprocess(image, scan)
         a = np.asarray(forward(det._variables, images, points))
-        b = np.asarray(det._forward(det._variables, images, points))
+        b = np.asarray(det.forward(images, points))
         return float(np.abs(a - b).max())
 
     plain_forward = make_forward(build_model(model_config)) if plain else None
     plain_emb, plain_diff = [], difference_from_detector(plain_forward)
-    pre, emb, search, total = [], [], [], []
+    pre, emb, search, total, each_emb = [], [], [], [], []
     cpu = []  # this process's CPU time a frame (all threads): steadier on a shared machine
     for _ in range(frames):
         c0 = time.process_time()
         t0 = time.perf_counter()
         images, points = det.preprocess(image, scan)
         t1 = time.perf_counter()
-        desc = pool_draws(jax.block_until_ready(det._forward(det._variables, images, points)))
+        desc = pool_draws(jax.block_until_ready(det.forward(images, points)))
         t2 = time.perf_counter()
         det.add_descriptor(desc)
         t3 = time.perf_counter()
@@ -136,6 +139,11 @@ def bench(
             t0 = time.perf_counter()
             jax.block_until_ready(plain_forward(det._variables, images, points))
             plain_emb.append(time.perf_counter() - t0)
+        if det._one_image:
+            # The same frame with the image part run for each of the K rows (as before).
+            t0 = time.perf_counter()
+            jax.block_until_ready(det._forward(det._variables, images, points))
+            each_emb.append(time.perf_counter() - t0)
     ms = lambda xs: 1000 * float(np.median(xs))  # noqa: E731
     row = {
         "config": config_name,
@@ -156,6 +164,11 @@ def bench(
         "malloc": malloc_in_use(),
         "target_ms": 50,  # issue 18: under 50 ms a frame at paper size on the idle CPU
     }
+    if each_emb:
+        row.update(
+            embed_image_each_draw_ms=round(ms(each_emb), 2),
+            embed_image_each_draw_min_ms=round(1000 * min(each_emb), 2),
+        )
     if plain_forward is not None:
         row.update(
             embed_plain_ms=round(ms(plain_emb), 2),
@@ -210,6 +223,14 @@ def main():
                 f"forward {r['embed_plain_ms']} ms, alternated frame by frame; fastest "
                 f"{r['embed_min_ms']} / {r['embed_plain_min_ms']} ms; descriptors differ by "
                 f"{r['plain_max_difference']:.1e}"
+            )
+        if "embed_image_each_draw_ms" in r:
+            ratio = r["embed_image_each_draw_ms"] / r["embed_ms"]
+            print(
+                f"{r['config']}: embed {r['embed_ms']} ms median with the image part run once "
+                f"for the {r['point_draws']} draws, {r['embed_image_each_draw_ms']} ms with it "
+                f"run for each ({ratio:.2f}x), alternated frame by frame; fastest "
+                f"{r['embed_min_ms']} / {r['embed_image_each_draw_min_ms']} ms"
             )
     print(json.dumps({"bench": "loop_detector", "device": jax.devices()[0].platform, "rows": rows}))
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from lcpr_jax.data.cache import SequenceCache
@@ -62,8 +63,15 @@ class BranchParallelForward:
             raw["fusion"] = m.fusion_tail_part(image_seq, point_seq, False)
             return m.global_descriptor(raw)
 
+        def image_once(v, first, copies):
+            # Eval mode: every row's image part is its own (BatchNorm's running statistics),
+            # so one row's tokens broadcast are the repeated rows' tokens.
+            out = model.apply(v, first, method=lambda m, x: m.image_part(x, False))
+            return jax.tree.map(lambda a: jnp.broadcast_to(a, (copies, *a.shape[1:])), out)
+
         self._interaction = bool(model.interaction)
         self._image = jit_method("image_part")
+        self._image_once = jax.jit(image_once, static_argnums=2)
         self._points = jit_method("point_sequence_part")
         self._point_raw = jit_method("point_raw_part")
         self._image_to_points = jit_method("interaction_part", "image_to_points")
@@ -88,10 +96,15 @@ class BranchParallelForward:
         """`fn(*args)` on the worker thread, waited for there: a future of its result."""
         return self._pool.submit(lambda: jax.block_until_ready(fn(*args)))
 
-    def __call__(self, variables, images, points, **extra):
+    def __call__(self, variables, images, points, one_image: bool = False, **extra):
+        """one_image: the rows of `images` are one image repeated (the loop detector's point
+        draws), so the image part runs on the first row only."""
         if extra:
             raise ValueError(f"{type(self).__name__}: no extra inputs, got {sorted(extra)}")
-        image = self._run(self._image, variables, images)
+        if one_image and len(images) > 1:
+            image = self._run(self._image_once, variables, images[:1], len(images))
+        else:
+            image = self._run(self._image, variables, images)
         point_tokens, point_seq = self._points(variables, points)
         return self._tail(variables, *self._interact(variables, image, point_tokens, point_seq))
 

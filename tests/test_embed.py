@@ -81,5 +81,11 @@ def test_branch_parallel_forward_equals_the_plain_forward(variant):
     plain = np.asarray(make_forward(model)(variables, images, points))
     parallel = np.asarray(BranchParallelForward(model)(variables, images, points))
     np.testing.assert_allclose(parallel, plain, rtol=1e-6, atol=1e-6)
+    # One image for three draws of the points (the loop detector's): its part runs once.
+    repeated = np.repeat(images[:1], 3, axis=0)
+    draws = np.concatenate([points, points[:1]])
+    want = np.asarray(make_forward(model)(variables, repeated, draws))
+    once = BranchParallelForward(model)(variables, repeated, draws, one_image=True)
+    np.testing.assert_allclose(np.asarray(once), want, rtol=1e-6, atol=1e-6)
     with pytest.raises(ValueError, match="no extra inputs"):
         BranchParallelForward(model)(variables, images, points, range_images=images)

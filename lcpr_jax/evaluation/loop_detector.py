@@ -113,6 +113,8 @@ class LoopDetector:
         # same descriptors; a batch-1 frame uses the second core, embed.BranchParallelForward).
         parallel = BranchParallelForward.applies_to(model) and self._range_params is None
         self._forward = BranchParallelForward(model) if parallel else make_forward(model)
+        # K point draws of a frame share its image: the image part then runs once, not K times.
+        self._one_image = parallel and self.point_draws > 1
         self._db = np.zeros((0, 0), np.float32)
         self._sq_norms = np.zeros(0, np.float32)
         self._count = 0
@@ -296,9 +298,15 @@ class LoopDetector:
         """float32 `[D]` descriptor of one frame (not added to the database), whitened
         when the detector has a whitening."""
         images, points = self.preprocess(image, scan)
-        out = self._forward(self._variables, images, points, **self.lidar_extras(scan))
-        descriptor = pool_draws(out)
+        descriptor = pool_draws(self.forward(images, points, **self.lidar_extras(scan)))
         return descriptor if self.whitening is None else self.whitening(descriptor)
+
+    def forward(self, images, points, **extra):
+        """The network's rows for one preprocessed frame (`preprocess`, `lidar_extras`): one
+        descriptor a point draw, before pooling and whitening."""
+        if self._one_image:
+            return self._forward(self._variables, images, points, one_image=True)
+        return self._forward(self._variables, images, points, **extra)
 
     def search(self, descriptor, num_frames: int | None = None) -> Match | None:
         """Best match of `descriptor` among frames 0 .. num_frames - min_gap, thresholded."""
