@@ -78,14 +78,15 @@ def test_branch_parallel_forward_equals_the_plain_forward(variant):
     assert not BranchParallelForward.applies_to(build_model(turned.model))
     images, points = random_inputs(config, 2, seed=0)
     variables = random_variables(model, images[:1], points[:1], seed=0)
-    plain = np.asarray(make_forward(model)(variables, images, points))
-    parallel = np.asarray(BranchParallelForward(model)(variables, images, points))
+    plain_forward, parallel_forward = make_forward(model), BranchParallelForward(model)
+    plain = np.asarray(plain_forward(variables, images, points))
+    parallel = np.asarray(parallel_forward(variables, images, points))
     np.testing.assert_allclose(parallel, plain, rtol=1e-6, atol=1e-6)
-    # One image for three draws of the points (the loop detector's): its part runs once.
-    repeated = np.repeat(images[:1], 3, axis=0)
-    draws = np.concatenate([points, points[:1]])
-    want = np.asarray(make_forward(model)(variables, repeated, draws))
-    once = BranchParallelForward(model)(variables, repeated, draws, one_image=True)
+    # One image for two draws of the points (the loop detector's): its part runs once.
+    # (The same shapes as above, so only the one-row image part compiles again.)
+    repeated = np.repeat(images[:1], 2, axis=0)
+    want = np.asarray(plain_forward(variables, repeated, points))
+    once = parallel_forward(variables, repeated, points, one_image=True)
     np.testing.assert_allclose(np.asarray(once), want, rtol=1e-6, atol=1e-6)
     with pytest.raises(ValueError, match="no extra inputs"):
         BranchParallelForward(model)(variables, images, points, range_images=images)

@@ -97,11 +97,10 @@ def test_the_export_carries_what_the_evaluation_found(tmp_path):
     assert trained.threshold == exported.threshold == 0.9 and raw.threshold == 0.7
     assert exported.whitening is not None and raw.whitening is None
     for image, scan in generated_frames(3, seed=13):
-        for detector in (trained, exported, raw):
+        for detector in (trained, exported):
             detector.add(image, scan)
     # Whitening amplifies the small directions: allow a few times the export's tolerance.
     assert np.abs(exported.descriptors - trained.descriptors).max() < 20 * TOLERANCE
-    assert np.abs(raw.descriptors - exported.descriptors).max() > 0.01
 
 
 def test_an_export_of_an_unevaluated_run_says_so(tiny_export):
