@@ -159,13 +159,19 @@ def test_targets_use_the_means():
     assert lines[1] == "fused mean >= pointnetvlad on 0 of 2 columns: not met"
 
 
-def test_whitened_rows_are_compared_with_whitened_rows():
+def _with_whitened_rows(lifts):
+    """The fake benchmark with a "+ whitening" row for each row of `lifts` ({row: lift}):
+    its max F1 on every town lifted by that much."""
     results = _fake_results()
     for res in (*results["same"][:1], *results["winter"]):
         m = res["methods"]
-        for row, lift in (("LCPR", 0.15), ("pointnetvlad", 0.0)):
+        for row, lift in lifts.items():
             m[row + " + whitening"] = {s: _metrics(r["max_f1"] + lift) for s, r in m[row].items()}
-    bench = bt.merge(_columns(), results)
+    return bt.merge(_columns(), results)
+
+
+def test_whitened_rows_are_compared_with_whitened_rows():
+    bench = _with_whitened_rows({"LCPR": 0.15, "pointnetvlad": 0.0})
     # Post-processed rows are no rivals of the raw LCPR row, and the raw targets stay.
     assert bt.learned_baselines(bench) == ["pointnetvlad"]
     lines = bt.targets(bench)
@@ -176,12 +182,7 @@ def test_whitened_rows_are_compared_with_whitened_rows():
 
 
 def test_whitened_lcpr_is_held_to_its_whitened_branches():
-    results = _fake_results()
-    for res in (*results["same"][:1], *results["winter"]):
-        m = res["methods"]
-        for row, lift in (("LCPR", 0.15), ("LCPR image branch", 0.1)):
-            m[row + " + whitening"] = {s: _metrics(r["max_f1"] + lift) for s, r in m[row].items()}
-    bench = bt.merge(_columns(), results)
+    bench = _with_whitened_rows({"LCPR": 0.15, "LCPR image branch": 0.1})
     assert "image branch + whitening" in bench["methods"]
     lines = bt.targets(bench)
     # LCPR + whitening (0.95, 0.85) against the whitened image branch (0.6, 0.8).

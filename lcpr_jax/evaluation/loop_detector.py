@@ -202,15 +202,14 @@ class LoopDetector:
         none is recorded).
         """
         from lcpr_jax.export import load
-        from lcpr_jax.export.model_card import data_config, evaluated, read_card
+        from lcpr_jax.export.model_card import data_config, evaluated, export_folder, read_card
         from lcpr_jax.export.onnx_artifact import OnnxDescriptor
         from lcpr_jax.retrieval.whitening import Whitening, load_whitening
 
         card = read_card(path)
         settings = evaluated(card)
-        folder = Path(path) if Path(path).is_dir() else Path(path).parent
         if whitening is None and settings["whitening"] is not None:
-            whitening = folder / settings["whitening"]["file"]
+            whitening = export_folder(path) / settings["whitening"]["file"]
         if whitening is False:
             whitening = None
         elif whitening is not None and not isinstance(whitening, Whitening):

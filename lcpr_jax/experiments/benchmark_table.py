@@ -231,6 +231,22 @@ def learned_baselines(bench: dict) -> list[str]:
     return [r for r in _rivals(bench["methods"]) if r not in skip]
 
 
+def _at_least_own(methods: dict, cols, mine: str, rows, claim: str) -> str:
+    """`claim`: met, or not met with each column where one of `rows` (those in the table)
+    has a higher mean max F1 than row `mine`."""
+    ours = methods[mine]
+    misses = [
+        f"{c} ({r} {methods[r][c]['max_f1']:.3f} > {ours[c]['max_f1']:.3f})"
+        for c in cols
+        for r in rows
+        if r in methods
+        and c in ours
+        and c in methods[r]
+        and methods[r][c]["max_f1"] > ours[c]["max_f1"] + EPS
+    ]
+    return f"{claim}: " + ("met" if not misses else "not met: " + "; ".join(misses))
+
+
 def targets(bench: dict) -> list[str]:
     """Issue 15's targets on the means (not the spread rule): the fused descriptor at least
     each of its own branches and the untrained network on every column; at least every
@@ -242,31 +258,21 @@ def targets(bench: dict) -> list[str]:
         return []
     cols = bench["columns"]
     ours = methods[PRIMARY]
-    own = [r for r in (*OWN_BRANCHES, UNTRAINED) if r in methods]
-    misses = [
-        f"{c} ({r} {methods[r][c]['max_f1']:.3f} > {ours[c]['max_f1']:.3f})"
-        for c in cols
-        for r in own
-        if c in ours and c in methods[r] and methods[r][c]["max_f1"] > ours[c]["max_f1"] + EPS
-    ]
     lines = [
-        "fused mean >= each own branch and the untrained network on every column: "
-        + ("met" if not misses else "not met: " + "; ".join(misses))
-    ]
+        _at_least_own(
+            methods, cols, PRIMARY, (*OWN_BRANCHES, UNTRAINED),
+            "fused mean >= each own branch and the untrained network on every column",
+        )
+    ]  # fmt: skip
     # Whitened against whitened branches (eval.whiten_branches), where the table has them.
     white_own = [r + WHITENED_ROW for r in OWN_BRANCHES if r + WHITENED_ROW in methods]
     if WHITENED in methods and white_own:
-        mine = methods[WHITENED]
-        misses = [
-            f"{c} ({r} {methods[r][c]['max_f1']:.3f} > {mine[c]['max_f1']:.3f})"
-            for c in cols
-            for r in white_own
-            if c in mine and c in methods[r] and methods[r][c]["max_f1"] > mine[c]["max_f1"] + EPS
-        ]
         lines.append(
-            f"{WHITENED} mean >= each own branch + whitening on every column: "
-            + ("met" if not misses else "not met: " + "; ".join(misses))
-        )
+            _at_least_own(
+                methods, cols, WHITENED, white_own,
+                f"{WHITENED} mean >= each own branch + whitening on every column",
+            )
+        )  # fmt: skip
     need = max(len(cols) - 1, 1)
 
     def against(mine: str, ours: dict, row: str) -> str:

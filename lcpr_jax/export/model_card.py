@@ -94,10 +94,16 @@ def write_card(card: dict, out: str | os.PathLike) -> Path:
     return path
 
 
+def export_folder(path: str | os.PathLike) -> Path:
+    """The export folder `path` names: itself, or the folder of an exported file."""
+    path = Path(path)
+    return path if path.is_dir() else path.parent
+
+
 def read_card(path: str | os.PathLike) -> dict:
     """The model.json of an export folder (or beside an exported file)."""
     path = Path(path)
-    file = path / CARD_FILE if path.is_dir() else path.parent / CARD_FILE
+    file = export_folder(path) / CARD_FILE
     try:
         card = json.loads(file.read_text())
     except FileNotFoundError as err:

@@ -23,7 +23,7 @@ from lcpr_jax.runs.checkpoints import BEST_DIR, LATEST_DIR, load_variables
 from lcpr_jax.runs.saved_evaluation import (
     has_saved_whitening,
     saved_point_draws,
-    saved_results,
+    saved_results_of,
     saved_threshold,
     saved_whitening_file,
 )
@@ -47,8 +47,8 @@ def evaluation_section(workdir, which: str, out: Path) -> dict | None:
     """model.json's "evaluation" section from what evaluate.py recorded for checkpoint
     `which` of `workdir` (None when it scored another checkpoint, or none); its whitening
     is copied into `out` so that the export is whole without the workdir."""
-    results = saved_results(workdir)
-    if str(results.get("checkpoint")) != str(which):
+    results = saved_results_of(workdir, which)
+    if not results:
         return None
     whitening = None
     if has_saved_whitening(workdir, which):

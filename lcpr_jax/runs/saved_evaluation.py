@@ -22,6 +22,12 @@ def saved_results(workdir) -> dict:
         return {}
 
 
+def saved_results_of(workdir, which: str) -> dict:
+    """saved_results when evaluate.py recorded them for checkpoint `which`, else {}."""
+    results = saved_results(workdir)
+    return results if str(results.get("checkpoint")) == str(which) else {}
+
+
 def saved_threshold(workdir, whitened: bool = False) -> float | None:
     """The full descriptor's max-F1 threshold in `workdir/eval/results.json`, if evaluated
     (`whitened`: its "+ whitening" row's)."""
@@ -41,16 +47,12 @@ def saved_threshold(workdir, whitened: bool = False) -> float | None:
 def saved_point_draws(workdir, which: str) -> int:
     """The eval.point_draws evaluate.py used for checkpoint `which` of `workdir` (1 when
     it evaluated another checkpoint, or none)."""
-    results = saved_results(workdir)
-    if str(results.get("checkpoint")) != str(which):
-        return 1
-    return int(results.get("point_draws", 1))
+    return int(saved_results_of(workdir, which).get("point_draws", 1))
 
 
 def has_saved_whitening(workdir, which: str) -> bool:
     """Whether evaluate.py fitted a whitening for checkpoint `which` of `workdir`."""
-    results = saved_results(workdir)
-    return "whitening" in results and str(results.get("checkpoint")) == str(which)
+    return "whitening" in saved_results_of(workdir, which)
 
 
 def saved_whitening_file(workdir, which: str) -> Path:
