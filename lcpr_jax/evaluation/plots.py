@@ -17,20 +17,57 @@ def _pyplot():
     return plt
 
 
+# A row's post-processing after " + " in its name: the same method keeps its colour, and
+# the line says what was done to it, so a dozen rows stay readable on one plot.
+_LINE_STYLES = {"": "-", "whitening": "--", "verification": ":"}
+_OTHER_LINE_STYLE = "-."
+
+
+def curve_styles(names) -> dict[str, tuple[str, str]]:
+    """{row name: (colour, line style)}: one colour per method, one style per post-processing.
+
+    "LCPR", "LCPR + whitening" and "LCPR + verification" share a colour and differ in line
+    style (solid, dashed, dotted); "Scan Context" gets the next colour.
+    """
+    names = list(names)
+    methods = list(dict.fromkeys(_method(name) for name in names))
+    palette = _palette(len(methods))
+    styles = {}
+    for name in names:
+        step = name.partition(" + ")[2].split(" ")[0]
+        line = _LINE_STYLES.get(step, _OTHER_LINE_STYLE)
+        styles[name] = (palette[methods.index(_method(name))], line)
+    return styles
+
+
+def _method(name: str) -> str:
+    return name.partition(" + ")[0]
+
+
+def _palette(n: int) -> list[str]:
+    from matplotlib import colormaps, colors
+
+    cmap = colormaps["tab10" if n <= 10 else "tab20"]
+    return [colors.to_hex(cmap(i % cmap.N)) for i in range(n)]
+
+
 def plot_pr_curves(curves: dict, path: str | os.PathLike, title: str = "") -> Path:
-    """One PNG with a precision-recall curve per method.
+    """One PNG with a precision-recall curve per method, the legend beside the axes.
 
     Args:
       curves: {method name: PRResult}.
     """
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(5.5, 4.5), dpi=120)
+    fig, ax = plt.subplots(figsize=(8.5, 4.5), dpi=120)
+    styles = curve_styles(curves)
     for name, res in curves.items():
         if len(res.recall):
-            ax.plot(res.recall, res.precision, label=f"{name} (F1 {res.max_f1:.3f})", lw=1.5)
+            colour, line = styles[name]
+            label = f"{name} (F1 {res.max_f1:.3f})"
+            ax.plot(res.recall, res.precision, label=label, lw=1.5, color=colour, ls=line)
     ax.set(xlabel="Recall", ylabel="Precision", xlim=(0, 1.02), ylim=(0, 1.02), title=title)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="lower left")
+    ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.02, 0.5), frameon=False)
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
