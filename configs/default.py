@@ -222,6 +222,10 @@ def _model_config(size: str) -> ml_collections.ConfigDict:
     # Describe the cloud also turned by 180 degrees (2) and average (models/turns.py; not in the
     # paper, 1 = off): a revisit driven the other way then matches (README, "Two turns").
     m.point_turns = 1
+    # How the branches weigh in the global descriptor (models/lcpr.py): "learned", the
+    # paper's raw concatenation, or "equal", each branch L2-normalised first (not in the
+    # paper; README, "Equal branch weights").
+    m.branch_weighting = "learned"
     # External Transformer.
     m.interaction = True
     m.fusion_stage = "irffn"  # or "concat"

@@ -12,7 +12,7 @@ from lcpr_jax.models.baselines.build import (
     build_baseline,
 )
 from lcpr_jax.models.init import training_fields
-from lcpr_jax.models.lcpr import BRANCHES, FUSION_STAGES, LCPRNet
+from lcpr_jax.models.lcpr import BRANCH_WEIGHTINGS, BRANCHES, FUSION_STAGES, LCPRNet
 from lcpr_jax.models.turns import checked_point_turns
 
 
@@ -53,6 +53,13 @@ def _build_lcpr(model_config, axis_name: str | None) -> LCPRNet:
             f"model.vlad_groups={m.vlad_groups} does not divide vlad_expansion * token_dim = "
             f"{m.vlad_expansion * m.token_dim}"
         )
+    # Runs saved before the key existed weighed their branches the paper's way.
+    branch_weighting = str(m.get("branch_weighting", "learned"))
+    if branch_weighting not in BRANCH_WEIGHTINGS:
+        raise ConfigError(
+            f"model.branch_weighting={branch_weighting!r}: expected one of "
+            f"{list(BRANCH_WEIGHTINGS)}"
+        )
     point_turns = checked_point_turns(m)
     return LCPRNet(
         branches=_branches(m),
@@ -75,6 +82,7 @@ def _build_lcpr(model_config, axis_name: str | None) -> LCPRNet:
         vlad_clusters=int(m.vlad_clusters),
         vlad_output_dim=int(m.vlad_output_dim),
         image_standardise=bool(m.get("image_standardise", False)),
+        branch_weighting=branch_weighting,
         point_turns=point_turns,
         axis_name=axis_name,
         **training_fields(m),

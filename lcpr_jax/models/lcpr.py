@@ -16,6 +16,11 @@ from lcpr_jax.models.turns import copies_over_turns, mean_over_turns, turned_cop
 
 BRANCHES = ("image", "points", "fusion")
 FUSION_STAGES = ("irffn", "concat")
+# How the branches weigh in the global descriptor: "learned" (the paper's: raw descriptors
+# concatenated, so each branch counts as much as its scale after NeXtVLAD's last BN and
+# gating) or "equal" (each branch L2-normalised first: the global cosine similarity is the
+# mean of the branches' cosine similarities).
+BRANCH_WEIGHTINGS = ("learned", "equal")
 
 
 def standardise_per_image(images: jax.Array, eps: float = 1e-6) -> jax.Array:
@@ -56,6 +61,9 @@ class LCPRNet(nn.Module):
     # Standardise each image per channel over its pixels before the image branch (not in the
     # paper), so a change of exposure or white balance between passes does not reach it.
     image_standardise: bool = False
+    # One of BRANCH_WEIGHTINGS (not in the paper: "equal"); no parameter depends on it, so a
+    # run trained with one can be evaluated with the other.
+    branch_weighting: str = "learned"
     # Describe the point cloud turned by 0, 360 / point_turns, ... degrees about the sensor
     # and average the point and fusion branches' descriptors over the turns (not in the
     # paper): with 2, a revisit driven the other way (the cloud turned by 180 degrees) gets
@@ -156,8 +164,12 @@ class LCPRNet(nn.Module):
         return self._global(raw), {name: l2_normalize(v) for name, v in raw.items()}
 
     def _global(self, raw: dict[str, jax.Array]) -> jax.Array:
-        """The global descriptor: the branches' raw descriptors concatenated, L2-normalised."""
-        return l2_normalize(jnp.concatenate([raw[name] for name in self.branches], axis=-1))
+        """The global descriptor: the branches' raw descriptors (each L2-normalised first
+        with `branch_weighting="equal"`) concatenated, L2-normalised."""
+        parts = [raw[name] for name in self.branches]
+        if self.branch_weighting == "equal":
+            parts = [l2_normalize(part) for part in parts]
+        return l2_normalize(jnp.concatenate(parts, axis=-1))
 
     def _raw_descriptors(self, images, points, train):
         out = {}

@@ -105,6 +105,7 @@ def test_branch_descriptors_are_unit_parts(tiny_branches):
         ("branches", ("image", "lidar"), "model.branches"),
         ("branches", ("image", "image"), "model.branches"),
         ("fusion_stage", "sum", "model.fusion_stage"),
+        ("branch_weighting", "equal weights", "model.branch_weighting"),
         ("num_heads", 5, "model.num_heads"),
         ("stage_dims", ((32, 32), (64, 48)), "model.stage_dims"),
     ],

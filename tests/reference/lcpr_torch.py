@@ -286,6 +286,7 @@ class LCPRNet(nn.Module):
     def __init__(self, c):
         super().__init__()
         self.branches = tuple(c["branches"])
+        self.branch_weighting = c.get("branch_weighting", "learned")
         self.interaction, self.fusion_stage = c["interaction"], c["fusion_stage"]
         d, bn_momentum = c["token_dim"], c["bn_momentum"]
         enc = lambda: TransformerEncoder(d, c["num_heads"], c["depth"], c["mlp_ratio"])  # noqa: E731
@@ -353,7 +354,10 @@ class LCPRNet(nn.Module):
 
     def forward(self, images, points):
         raw = self.branch_raw(images, points)
-        return F.normalize(torch.cat([raw[b] for b in self.branches], dim=-1), dim=-1)
+        parts = [raw[b] for b in self.branches]
+        if self.branch_weighting == "equal":
+            parts = [F.normalize(part, dim=-1) for part in parts]
+        return F.normalize(torch.cat(parts, dim=-1), dim=-1)
 
 
 def model_fields(model_config) -> dict:
@@ -364,6 +368,7 @@ def model_fields(model_config) -> dict:
         "vlad_expansion vlad_groups vlad_clusters vlad_output_dim bn_momentum"
     ).split()
     c = {k: model_config[k] for k in keys}
+    c["branch_weighting"] = model_config.get("branch_weighting", "learned")
     c["stage_dims"] = tuple(tuple(d) for d in c["stage_dims"])
     return c
 
