@@ -4,7 +4,9 @@
 The config comes from DIR/config.json (the trained run); a --config on the command line
 supplies the eval section (or everything when DIR has no config.json, e.g. --checkpoint none);
 a config file named with --config also supplies the data section (another dataset, e.g.
-configs/usvinland.py), keeping the trained run's input sizes. --out DIR2 writes there instead.
+configs/usvinland.py), keeping the trained run's input sizes. The model is the run's but for
+--config.model.branch_weighting (equal | learned), which no parameter depends on. --out DIR2
+writes there instead.
 With --multihost (and --coordinator/--num_processes/--process_id, as train.py) the processes
 share the frames to embed; process 0 writes the results.
 Writes DIR/eval/results.json, results.md (printed), pr_<seq>.png and optionally tsne_<seq>.png.
@@ -61,8 +63,13 @@ def main(argv):
         raise app.UsageError(f"unexpected arguments: {argv[1:]}")
     logging.set_verbosity(logging.ERROR)  # keep JAX and Orbax notes out of the report
     from lcpr_jax.errors import LcprError
-    from lcpr_jax.evaluation.plan import resolve_config
+    from lcpr_jax.evaluation.plan import (
+        EVALUATION_MODEL_KEYS,
+        model_keys_given,
+        resolve_config,
+    )
     from lcpr_jax.evaluation.run import evaluate
+    from lcpr_jax.runs.config_store import CONFIG_FILE
 
     try:
         _INIT_PROCESSES()
@@ -70,7 +77,17 @@ def main(argv):
         explicit = any(a.startswith("--config") for a in args)
         # A config file (not only --config.K=V overrides) names the data to evaluate on.
         data_given = any(a == "--config" or a.startswith("--config=") for a in args)
-        config = resolve_config(_CONFIG.value, Path(_WORKDIR.value), explicit, data_given)
+        model_keys, ignored = model_keys_given(args)
+        if ignored and (Path(_WORKDIR.value) / CONFIG_FILE).is_file():
+            print(
+                f"note: {', '.join('model.' + k for k in ignored)} ignored: the network is "
+                f"the trained run's (only {', '.join(EVALUATION_MODEL_KEYS)} may be chosen "
+                "at evaluation)",
+                file=sys.stderr,
+            )
+        config = resolve_config(
+            _CONFIG.value, Path(_WORKDIR.value), explicit, data_given, model_keys
+        )
         results = evaluate(
             config,
             _WORKDIR.value,

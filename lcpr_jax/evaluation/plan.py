@@ -71,14 +71,22 @@ def same_inputs(a, b) -> bool:
 TRAINED_INPUT_KEYS = ("image_size", "num_points", "point_scale", "max_range", "ground_normalise")
 
 
-def resolve_config(cli_config, workdir: Path, cli_given: bool, data_given: bool = False):
+# Model keys no parameter depends on: `--config.model.K=V` on evaluate's command line
+# applies them to a trained run (every other model key is the run's).
+EVALUATION_MODEL_KEYS = ("branch_weighting",)
+
+
+def resolve_config(
+    cli_config, workdir: Path, cli_given: bool, data_given: bool = False, model_keys=()
+):
     """The run's saved config (workdir/config.json), with the eval section of the command
     line's config when one was given; the command line's config alone when none is saved.
 
     `data_given` (a config file named on the command line, e.g. configs/usvinland.py): its
     data section (format, root, sequences, cache) replaces the saved one too, except the
     network's input keys (TRAINED_INPUT_KEYS), which stay as trained; model and checkpoint
-    always come from the workdir."""
+    come from the workdir, but for `model_keys` (of EVALUATION_MODEL_KEYS), taken from the
+    command line's config."""
     from lcpr_jax.runs.config_store import CONFIG_FILE, read_config
 
     if not (Path(workdir) / CONFIG_FILE).is_file():
@@ -94,4 +102,17 @@ def resolve_config(cli_config, workdir: Path, cli_given: bool, data_given: bool 
             if key in saved.data:
                 data[key] = saved.data[key]
         saved.data = ml_collections.ConfigDict(data)
+    for key in model_keys:
+        if key not in EVALUATION_MODEL_KEYS:
+            raise ValueError(f"model.{key} is the trained run's: {EVALUATION_MODEL_KEYS=}")
+        saved.model[key] = cli_config.model[key]
     return saved
+
+
+def model_keys_given(args) -> tuple[list[str], list[str]]:
+    """Command-line args -> (EVALUATION_MODEL_KEYS set with --config.model.K=V, the other
+    model keys set that way, which evaluation ignores)."""
+    given = [a.removeprefix("--config.model.").partition("=")[0] for a in args]
+    given = [k for k, a in zip(given, args, strict=True) if a.startswith("--config.model.")]
+    used = [k for k in given if k in EVALUATION_MODEL_KEYS]
+    return used, [k for k in given if k not in EVALUATION_MODEL_KEYS]

@@ -62,6 +62,11 @@ def markdown_table(results: dict) -> str:
             f"Network rows: each frame's descriptor is the mean of {draws} random draws of "
             "its points (eval.point_draws); Scan Context reads the first."
         ]
+    if results.get("branch_weighting") == "equal":
+        lines += [
+            "LCPR's branches weigh equally in its global descriptor (model.branch_weighting): "
+            "each is L2-normalised before the concatenation."
+        ]
     return "\n".join(lines) + "\n"
 
 

@@ -403,6 +403,7 @@ def evaluate(
         "min_gap": int(e.min_gap),
         "checkpoint": str(checkpoint),
         "variant": str(config.get("variant", "")),
+        "branch_weighting": str(config.model.get("branch_weighting", "learned")),
         "primary": primary,
         "sequences": [s.name for s in sets],
         "point_draws": draws,

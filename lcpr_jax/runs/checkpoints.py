@@ -20,7 +20,12 @@ import numpy as np
 import orbax.checkpoint as ocp
 
 from lcpr_jax.errors import CheckpointError
-from lcpr_jax.runs.config_store import config_fingerprint, jsonable, read_config
+from lcpr_jax.runs.config_store import (
+    KEYS_ADDED_LATER,
+    config_fingerprint,
+    jsonable,
+    read_config,
+)
 
 LATEST_DIR = "checkpoints"
 BEST_DIR = "best"
@@ -95,8 +100,8 @@ class Checkpoints:
             return None
         path = self.workdir / LATEST_DIR / str(step)
         meta = _restore_meta(self.latest, step, path)
-        saved = meta.get("fingerprint", {})
-        mine = self.fingerprint
+        saved = {**KEYS_ADDED_LATER, **meta.get("fingerprint", {})}
+        mine = {**KEYS_ADDED_LATER, **self.fingerprint}
         diff = sorted(k for k in set(saved) | set(mine) if saved.get(k) != mine.get(k))
         if diff:
             key = diff[0]

@@ -74,6 +74,17 @@ def test_incompatible_config_is_an_error(tmp_path):
         Checkpoints(tmp_path, other).check_compatible()
 
 
+def test_a_run_saved_before_a_model_key_existed_resumes_with_its_old_meaning(tmp_path):
+    old = tiny_config()
+    del old.model["branch_weighting"]  # as runs of earlier releases saved their config
+    _saved_run(tmp_path, old)
+    assert Checkpoints(tmp_path, tiny_config()).check_compatible()["step"] == 3
+    other = tiny_config()
+    other.model.branch_weighting = "equal"
+    with pytest.raises(CheckpointError, match=r"model.branch_weighting='learned' but this"):
+        Checkpoints(tmp_path, other).check_compatible()
+
+
 def test_corrupt_checkpoint_is_an_error(tmp_path):
     config = tiny_config()
     _saved_run(tmp_path, config)
