@@ -26,6 +26,7 @@ from lcpr_jax.runs.saved_evaluation import (
     saved_point_draws,
     saved_threshold,
     saved_whitening,
+    with_saved_branch_weighting,
 )
 
 
@@ -150,7 +151,8 @@ class LoopDetector:
         checkpoint or fitted none); None (default) does so when there is one for this
         checkpoint; False uses the descriptor as the network gives it.
         point_draws None: the eval.point_draws evaluate.py used for this checkpoint (its
-        threshold was found with them), else 1.
+        threshold was found with them), else 1. The model.branch_weighting is the one
+        evaluate.py used for this checkpoint too, else the run's.
         """
         from lcpr_jax.runs.checkpoints import load_variables
 
@@ -158,6 +160,7 @@ class LoopDetector:
             whitening = has_saved_whitening(workdir, which)
         white = saved_whitening(workdir, which) if whitening else None
         config, variables = load_variables(workdir, which)
+        with_saved_branch_weighting(config, workdir, which)
         from lcpr_jax.models import build_model
         from lcpr_jax.runs.checkpoint_fit import check_variables_fit
 

@@ -26,6 +26,7 @@ from lcpr_jax.runs.saved_evaluation import (
     saved_results_of,
     saved_threshold,
     saved_whitening_file,
+    with_saved_branch_weighting,
 )
 
 FORMATS = ("jax", "onnx")
@@ -114,6 +115,8 @@ def export_checkpoint(workdir, which: str = "best", out=None, formats=FORMATS) -
     """Restores `workdir`'s checkpoint (train.checkpoints.load_variables) and exports it to
     `out` (default `workdir/export`)."""
     config, variables = load_variables(workdir, which)
+    # The exported descriptor is the one the evaluation's thresholds and whitening are for.
+    with_saved_branch_weighting(config, workdir, which)
     step = checkpoint_step(workdir, which)
     out = Path(workdir) / "export" if out is None else Path(out)
     # Before the fallback below: evaluate.py records the checkpoint as it was asked for.

@@ -1,5 +1,5 @@
 """What evaluate.py recorded for a run's checkpoint in `workdir/eval/results.json`: the
-max-F1 thresholds, the number of point draws and the whitening. The loop detector and the
+max-F1 thresholds, the number of point draws, the branch weighting and the whitening. The loop detector and the
 export read them, so that a detector runs the descriptor its threshold was found with."""
 
 from __future__ import annotations
@@ -48,6 +48,16 @@ def saved_point_draws(workdir, which: str) -> int:
     """The eval.point_draws evaluate.py used for checkpoint `which` of `workdir` (1 when
     it evaluated another checkpoint, or none)."""
     return int(saved_results_of(workdir, which).get("point_draws", 1))
+
+
+def with_saved_branch_weighting(config, workdir, which: str):
+    """`config` (a run's, changed in place and returned) with the model.branch_weighting
+    evaluate.py used for checkpoint `which` of `workdir`, when it recorded one: its
+    thresholds and whitening are for that descriptor."""
+    weighting = saved_results_of(workdir, which).get("branch_weighting")
+    if weighting is not None:
+        config.model.branch_weighting = str(weighting)
+    return config
 
 
 def has_saved_whitening(workdir, which: str) -> bool:

@@ -49,7 +49,8 @@ def test_a_saved_whitening_goes_with_the_export(tiny_export, tmp_path):
 
 def _evaluated_run(workdir, config, variables):
     """A run as evaluate.py leaves it for checkpoint best: results.json with 3 point draws,
-    a raw and a whitened threshold, and its whitening.npz (fitted on random descriptors)."""
+    equal branch weights (the run trained with the paper's), a raw and a whitened
+    threshold, and its whitening.npz (fitted on random descriptors)."""
     import json
 
     from lcpr_jax.retrieval.whitening import fit_whitening
@@ -64,6 +65,7 @@ def _evaluated_run(workdir, config, variables):
     results = {
         "checkpoint": "best",
         "point_draws": 3,
+        "branch_weighting": "equal",
         "primary": "LCPR",
         "methods": {row: {"02": {"threshold_at_max_f1": t}} for row, t in rows.items()},
         "whitening": {"file": "whitening.npz", "power": -0.5},
@@ -73,7 +75,8 @@ def _evaluated_run(workdir, config, variables):
 
 def test_the_export_carries_what_the_evaluation_found(tmp_path):
     """model.json records the evaluated draws, thresholds and whitening (copied beside the
-    files), and from_export's defaults then run the detector from_checkpoint runs."""
+    files), the export and from_checkpoint describe with the evaluated branch weighting,
+    and from_export's defaults then run the detector from_checkpoint runs."""
     from lcpr_jax.export.model_card import read_card
     from lcpr_jax.export.run import export_checkpoint
     from tests.export.frames import config_for, variables_for
@@ -93,14 +96,24 @@ def test_the_export_carries_what_the_evaluation_found(tmp_path):
     trained = LoopDetector.from_checkpoint(workdir, min_gap=2)
     exported = LoopDetector.from_export(out, min_gap=2)
     raw = LoopDetector.from_export(out, min_gap=2, whitening=False)
+    # one draw each: the mean over draws is taken of the global descriptors
+    one_draw = LoopDetector.from_export(out, min_gap=2, whitening=False, point_draws=1)
+    as_trained = LoopDetector.from_variables(config, variables)
     assert trained.point_draws == exported.point_draws == raw.point_draws == 3
     assert trained.threshold == exported.threshold == 0.9 and raw.threshold == 0.7
     assert exported.whitening is not None and raw.whitening is None
     for image, scan in generated_frames(3, seed=13):
-        for detector in (trained, exported):
+        for detector in (trained, exported, one_draw, as_trained):
             detector.add(image, scan)
     # Whitening amplifies the small directions: allow a few times the export's tolerance.
     assert np.abs(exported.descriptors - trained.descriptors).max() < 20 * TOLERANCE
+    equal = np.concatenate([_unit(part) for part in np.split(as_trained.descriptors, 3, 1)], 1)
+    assert np.abs(one_draw.descriptors - _unit(equal)).max() < TOLERANCE
+    assert np.abs(one_draw.descriptors - as_trained.descriptors).max() > 100 * TOLERANCE
+
+
+def _unit(x):
+    return x / np.linalg.norm(x, axis=1, keepdims=True)
 
 
 def test_an_export_of_an_unevaluated_run_says_so(tiny_export):
