@@ -112,7 +112,7 @@ def resolve_config(
 def model_keys_given(args) -> tuple[list[str], list[str]]:
     """Command-line args -> (EVALUATION_MODEL_KEYS set with --config.model.K=V, the other
     model keys set that way, which evaluation ignores)."""
-    given = [a.removeprefix("--config.model.").partition("=")[0] for a in args]
-    given = [k for k, a in zip(given, args, strict=True) if a.startswith("--config.model.")]
+    prefix = "--config.model."
+    given = [a.removeprefix(prefix).partition("=")[0] for a in args if a.startswith(prefix)]
     used = [k for k in given if k in EVALUATION_MODEL_KEYS]
     return used, [k for k in given if k not in EVALUATION_MODEL_KEYS]

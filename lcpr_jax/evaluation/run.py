@@ -256,6 +256,7 @@ def evaluate(
     from lcpr_jax.data.range_cache import supplied_extras
     from lcpr_jax.evaluation.point_draws import open_draws, point_draws
     from lcpr_jax.models import build_model
+    from lcpr_jax.models.added_keys import model_value
     from lcpr_jax.models.inputs import check_inputs
     from lcpr_jax.runs.checkpoint_fit import check_variables_fit
 
@@ -403,7 +404,7 @@ def evaluate(
         "min_gap": int(e.min_gap),
         "checkpoint": str(checkpoint),
         "variant": str(config.get("variant", "")),
-        "branch_weighting": str(config.model.get("branch_weighting", "learned")),
+        "branch_weighting": str(model_value(config.model, "branch_weighting")),
         "primary": primary,
         "sequences": [s.name for s in sets],
         "point_draws": draws,

@@ -6,6 +6,7 @@ import flax.linen as nn
 import ml_collections
 
 from lcpr_jax.errors import ConfigError
+from lcpr_jax.models.added_keys import model_value
 from lcpr_jax.models.baselines.build import (
     BASELINE_CLASSES,
     baseline_descriptor_dim,
@@ -53,8 +54,7 @@ def _build_lcpr(model_config, axis_name: str | None) -> LCPRNet:
             f"model.vlad_groups={m.vlad_groups} does not divide vlad_expansion * token_dim = "
             f"{m.vlad_expansion * m.token_dim}"
         )
-    # Runs saved before the key existed weighed their branches the paper's way.
-    branch_weighting = str(m.get("branch_weighting", "learned"))
+    branch_weighting = str(model_value(m, "branch_weighting"))
     if branch_weighting not in BRANCH_WEIGHTINGS:
         raise ConfigError(
             f"model.branch_weighting={branch_weighting!r}: expected one of "
@@ -81,7 +81,7 @@ def _build_lcpr(model_config, axis_name: str | None) -> LCPRNet:
         vlad_groups=int(m.vlad_groups),
         vlad_clusters=int(m.vlad_clusters),
         vlad_output_dim=int(m.vlad_output_dim),
-        image_standardise=bool(m.get("image_standardise", False)),
+        image_standardise=bool(model_value(m, "image_standardise")),
         branch_weighting=branch_weighting,
         point_turns=point_turns,
         axis_name=axis_name,

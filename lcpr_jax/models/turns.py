@@ -9,12 +9,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from lcpr_jax.errors import checked_count
+from lcpr_jax.models.added_keys import model_value
 
 
 def checked_point_turns(model_config) -> int:
     """model.point_turns (1 when unset); ConfigError unless it is an integer >= 1 (the
     check eval.point_draws has)."""
-    return checked_count(model_config.get("point_turns", 1), "model.point_turns")
+    return checked_count(model_value(model_config, "point_turns"), "model.point_turns")
 
 
 def turned_copies(points: jax.Array, turns: int) -> jax.Array:

@@ -20,15 +20,13 @@ import numpy as np
 import orbax.checkpoint as ocp
 
 from lcpr_jax.errors import CheckpointError
-from lcpr_jax.runs.config_store import (
-    KEYS_ADDED_LATER,
-    config_fingerprint,
-    jsonable,
-    read_config,
-)
+from lcpr_jax.models.added_keys import KEYS_ADDED_LATER
+from lcpr_jax.runs.config_store import config_fingerprint, jsonable, read_config
 
 LATEST_DIR = "checkpoints"
 BEST_DIR = "best"
+# A fingerprint without one of these keys means the value runs saved before it trained.
+_FINGERPRINT_DEFAULTS = {f"model.{key}": value for key, value in KEYS_ADDED_LATER.items()}
 _TMP_MARK = ".orbax-checkpoint-tmp"
 
 
@@ -100,8 +98,8 @@ class Checkpoints:
             return None
         path = self.workdir / LATEST_DIR / str(step)
         meta = _restore_meta(self.latest, step, path)
-        saved = {**KEYS_ADDED_LATER, **meta.get("fingerprint", {})}
-        mine = {**KEYS_ADDED_LATER, **self.fingerprint}
+        saved = {**_FINGERPRINT_DEFAULTS, **meta.get("fingerprint", {})}
+        mine = {**_FINGERPRINT_DEFAULTS, **self.fingerprint}
         diff = sorted(k for k in set(saved) | set(mine) if saved.get(k) != mine.get(k))
         if diff:
             key = diff[0]

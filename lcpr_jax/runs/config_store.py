@@ -17,13 +17,6 @@ CONFIG_FILE = "config.json"
 # parameters and optimiser state, or what the saved data iterator position means.
 _COMPAT_TRAIN_KEYS = ("optimizer", "batch_size", "momentum", "weight_decay", "schedule")
 _COMPAT_DATA_KEYS = ("image_size", "num_points", "num_negatives", "train_sequences")
-# Model keys added after runs were saved without them, with the value that gives the
-# network those runs trained: a fingerprint without the key means that value.
-KEYS_ADDED_LATER = {
-    "model.image_standardise": False,
-    "model.point_turns": 1,
-    "model.branch_weighting": "learned",
-}
 
 
 def _flatten(tree, prefix: str = "") -> dict:
