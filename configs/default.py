@@ -465,6 +465,12 @@ def _eval_config() -> ml_collections.ConfigDict:
     # 0.768 / 0.864 / 0.875 (README "What make demo does"). The paper-size recipes inherit
     # it, not measured there (kitti_bev.py sets its own).
     e.whiten_power = -0.25
+    # Further powers to try: each whitened row then keeps the one of best mean max F1 on
+    # data.val_sequences and data.val_splits (whiten_power on a tie; evaluation/
+    # whitening_choice.py), recorded in results.json ("whitening_powers"); (): whiten_power
+    # for every row. The rows do not agree on one power (-0.5 won the cross-scene
+    # benchmark's validation towns for most rows, -0.25 the demo's town 01 with one draw).
+    e.whiten_power_choices = (-0.5,)
     e.whiten_dims = 0
     # The branch rows get "+ whitening" rows too, each branch whitened by its own fit on the
     # training sequences (one embedding for all), so that the whitened fused descriptor is
@@ -513,6 +519,7 @@ def get_config(variant: str = "") -> ml_collections.ConfigDict:
         config.eval.sequences = ("01",)
         config.eval.verify_top_k = 0  # tests and smoke runs: registration costs seconds
         config.eval.whiten_power = 0.0  # and embedding the training sequences again too
+        config.eval.whiten_power_choices = ()  # and the validation ones
         config.eval.point_draws = 1  # and every sequence 8 times
     for name in ablations:
         config.model.update(ABLATIONS[name])

@@ -92,3 +92,15 @@ def ensure_caches(data_config, sequences, progress: bool = True) -> list[Sequenc
             ensure_range_images(cache, seq, range_params, progress)
         caches.append(cache)
     return caches
+
+
+def val_splits(data_config) -> list[tuple[str, str]]:
+    """`data.val_splits` as (database, queries) name pairs (ConfigError naming a bad one)."""
+    out = []
+    for pair in data_config.get("val_splits", ()) or ():
+        if len(pair) != 2:
+            raise ConfigError(
+                f"data.val_splits entry {tuple(pair)}: expected (database, queries) sequences"
+            )
+        out.append((str(pair[0]), str(pair[1])))
+    return out

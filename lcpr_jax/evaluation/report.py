@@ -67,7 +67,22 @@ def markdown_table(results: dict) -> str:
             "LCPR's branches weigh equally in its global descriptor (model.branch_weighting): "
             "each is L2-normalised before the concatenation."
         ]
+    lines += _whitening_lines(results.get("whitening_powers") or {})
     return "\n".join(lines) + "\n"
+
+
+def _whitening_lines(powers: dict) -> list[str]:
+    """The line saying which power whitened each "+ whitening" row, and how it was chosen."""
+    if not powers:
+        return []
+    if not any("validation" in record for record in powers.values()):
+        values = ", ".join(sorted({f"{r['power']:g}" for r in powers.values()}))
+        return [f"Whitened rows: power {values} (eval.whiten_power)."]
+    each = ", ".join(f"{row} {record['power']:g}" for row, record in powers.items())
+    return [
+        "Whitened rows: each row's power chosen on the validation sequences among "
+        f"eval.whiten_power and eval.whiten_power_choices ({each})."
+    ]
 
 
 def _pose_error_lines(methods: dict, columns: list[str]) -> list[str]:

@@ -16,6 +16,13 @@ import numpy as np
 from lcpr_jax.errors import DataError
 from lcpr_jax.evaluation import plots, report
 from lcpr_jax.evaluation.plan import EvalSet, eval_sets, needed_sequences, same_inputs
+from lcpr_jax.evaluation.scoring import score_sets
+from lcpr_jax.evaluation.whitening_choice import (
+    choose_power,
+    sequences_of,
+    validation_sets,
+    whitening_powers,
+)
 from lcpr_jax.retrieval import metrics
 from lcpr_jax.retrieval.whitening import WHITENED_ROW, WHITENING_FILE
 
@@ -75,21 +82,6 @@ def _embed_all(
     return per_draw[0] if len(per_draw) == 1 else average(per_draw)
 
 
-def _score(descs: dict, caches: dict, sets: list[EvalSet], protocol: str, e) -> dict:
-    """{set name: PRResult} for per-sequence descriptors `descs[seq]` (Euclidean)."""
-    out = {}
-    for s in sets:
-        q = np.concatenate([descs[n] for n in s.queries])
-        q_pos = np.concatenate([np.asarray(caches[n].positions) for n in s.queries])
-        if protocol == "loop":
-            out[s.name] = metrics.loop_closure_pr(q, q_pos, e.d_pos, e.min_gap)
-        else:
-            db = np.concatenate([descs[n] for n in s.database])
-            db_pos = np.concatenate([np.asarray(caches[n].positions) for n in s.database])
-            out[s.name] = metrics.split_pr(db, db_pos, q, q_pos, e.d_pos, backend="auto")
-    return out
-
-
 def _score_scan_context(caches: dict, sets: list[EvalSet], protocol: str, e) -> dict:
     from lcpr_jax.handcrafted import scan_context as sc
 
@@ -109,6 +101,34 @@ def _score_scan_context(caches: dict, sets: list[EvalSet], protocol: str, e) -> 
     return out
 
 
+def _descriptors_of(names, data_config, e, forward, variables, caches, embedded, progress, draws):
+    """({sequence: {key: [N, D]}}, {sequence: SequenceCache}) of `names`: the network's
+    descriptors (those in `embedded` reused, the rest embedded with `draws` draws) and each
+    sequence's cache (those in `caches` reused, the rest opened). DataError when one cannot
+    be read."""
+    from lcpr_jax.data.pipeline import ensure_caches
+    from lcpr_jax.evaluation.point_draws import open_draws
+    from lcpr_jax.multihost import main_first
+
+    to_embed = [n for n in names if n not in embedded]
+    missing = [n for n in names if n not in caches]
+    opened = (
+        main_first("whiten-caches", lambda: ensure_caches(data_config, missing)) if missing else []
+    )
+    extra_draws = open_draws(data_config, to_embed, draws)
+    all_caches = {**caches, **dict(zip(missing, opened, strict=True))}
+    descs = _embed_all(
+        forward,
+        variables,
+        {n: all_caches[n] for n in to_embed},
+        data_config,
+        e.batch_size,
+        progress,
+        extra_draws,
+    )
+    return {n: embedded[n] if n in embedded else descs[n] for n in names}, all_caches
+
+
 def _fit_whitenings(
     data_config,
     e,
@@ -122,15 +142,13 @@ def _fit_whitenings(
 ):
     """{key: Whitening} for each of `forward`'s outputs `keys` ("full", a branch), fitted on
     the network's descriptors of data_config.train_sequences (e.whiten_power, e.whiten_dims)
-    embedded once for all keys; None with a note when the config names no training sequence
-    or they cannot be read.
+    embedded once for all keys; with e.whiten_power_choices, each key's power is the one
+    its validation descriptors score best with (evaluation/whitening_choice.py). None with
+    a note when the config names no training sequence or they cannot be read.
     `caches`: sequences already open (tests inject theirs); the rest are opened here.
     `embedded`: {sequence: {key: [N, D]}} this network's descriptors already computed (not
     redone).
     `draws`: eval.point_draws, so that the whitening is fitted on the descriptors it whitens."""
-    from lcpr_jax.data.pipeline import ensure_caches
-    from lcpr_jax.evaluation.point_draws import open_draws
-    from lcpr_jax.multihost import main_first
     from lcpr_jax.retrieval.whitening import fit_whitening
 
     names = [str(s) for s in data_config.get("train_sequences", ())]
@@ -138,39 +156,63 @@ def _fit_whitenings(
         print("note: eval.whiten_power is set but data.train_sequences is empty", file=sys.stderr)
         return None
     _say(f"fitting the whitening on {', '.join(names)}", progress)
-    to_embed = [n for n in names if n not in embedded]
-    missing = [n for n in to_embed if n not in caches]
-    try:
-        opened = (
-            main_first("whiten-caches", lambda: ensure_caches(data_config, missing))
-            if missing
-            else []
+
+    def descriptors_of(sequences, opened):
+        return _descriptors_of(
+            sequences, data_config, e, forward, variables, opened, embedded, progress, draws
         )
-        extra_draws = open_draws(data_config, to_embed, draws)
+
+    try:
+        descs, caches = descriptors_of(names, caches)
     except DataError as err:
         # Evaluating on other data (its recipe's training sequences absent): the other rows
         # are still worth having.
         print(f"note: no '{WHITENED_ROW.strip()}' row: {err}", file=sys.stderr)
         return None
-    train_caches = {**caches, **dict(zip(missing, opened, strict=True))}
-    descs = _embed_all(
-        forward,
-        variables,
-        {n: train_caches[n] for n in to_embed},
-        data_config,
-        e.batch_size,
-        progress,
-        extra_draws,
-    )
-    power, dims = float(e.whiten_power), int(e.get("whiten_dims", 0))
-    return {
-        key: fit_whitening(
-            np.concatenate([(embedded[n] if n in embedded else descs[n])[key] for n in names]),
-            power,
-            dims,
-        )
+    powers, dims = whitening_powers(e), int(e.get("whiten_dims", 0))
+    fits = {
+        key: {
+            p: fit_whitening(np.concatenate([descs[n][key] for n in names]), p, dims)
+            for p in powers
+        }
         for key in keys
     }
+    first = {key: fit[powers[0]] for key, fit in fits.items()}
+    if len(powers) == 1:
+        return first
+    sets = validation_sets(data_config)
+    if not sets:
+        print(
+            "note: eval.whiten_power_choices is set but data.val_sequences and data.val_splits "
+            f"are empty: whitening power {powers[0]:g} (eval.whiten_power)",
+            file=sys.stderr,
+        )
+        return first
+    val_names = sequences_of(sets)
+    _say(f"choosing the whitening power on {', '.join(s.name for _, s in sets)}", progress)
+    try:
+        val_descs, caches = descriptors_of(val_names, caches)
+    except DataError as err:
+        print(f"note: whitening power {powers[0]:g} (eval.whiten_power): {err}", file=sys.stderr)
+        return first
+    return {
+        key: choose_power(fit, {n: val_descs[n][key] for n in val_names}, caches, sets, e)
+        for key, fit in fits.items()
+    }
+
+
+def _power_record(white) -> dict:
+    """results.json's record of a row's whitening power: {"power"} and, when it was chosen
+    on validation sequences, {"validation": {power: mean validation max F1}}."""
+    record = {"power": white.power}
+    if white.validation:
+        record["validation"] = {f"{p:g}": round(f1, 4) for p, f1 in white.validation}
+    return record
+
+
+def _power_record_text(white) -> str:
+    scores = ", ".join(f"{p:g}: {f1:.3f}" for p, f1 in white.validation)
+    return f"whitening power {white.power:g} (mean validation max F1 {scores})"
 
 
 def _check_lidar_only(model, caches: dict, model_config) -> None:
@@ -309,6 +351,7 @@ def evaluate(
     descs = _embed_all(forward, variables, caches, config.data, e.batch_size, progress, extra_draws)
     descs_primary = {n: d["full"] for n, d in descs.items()}
     fitted = {} if whitenings is None else whitenings
+    powers: dict[str, dict] = {}  # {whitened row: its power (and how it was chosen)}
     whiten = float(e.get("whiten_power", 0.0)) != 0.0
 
     def whiten_rows(rows, data_config, row_forward, row_variables, row_caches, row_descs):
@@ -323,15 +366,19 @@ def evaluate(
                 draws, tuple(todo.values()),
             )  # fmt: skip
             fitted.update({row: None if fits is None else fits[key] for row, key in todo.items()})
+            for row in todo:
+                if fitted[row] is not None and fitted[row].validation:
+                    _say(f"{row + WHITENED_ROW}: {_power_record_text(fitted[row])}", progress)
         return {row: fitted[row] for row in rows}
 
     def add_row(row, key, white, row_descs, row_caches):
         """Scores `row` (output `key` of `row_descs`), then row + WHITENED_ROW when `white`."""
         per_seq = {n: d[key] for n, d in row_descs.items()}
-        scores[row] = _score(per_seq, row_caches, sets, protocol, e)
+        scores[row] = score_sets(per_seq, row_caches, sets, protocol, e)
         if white is not None:
+            powers[row + WHITENED_ROW] = _power_record(white)
             whitened = {n: white(d) for n, d in per_seq.items()}
-            scores[row + WHITENED_ROW] = _score(whitened, row_caches, sets, protocol, e)
+            scores[row + WHITENED_ROW] = score_sets(whitened, row_caches, sets, protocol, e)
 
     branch_rows = (
         {f"{base} {BRANCH_LABELS.get(b, b)}{suffix}": b for b in model_branches}
@@ -354,7 +401,7 @@ def evaluate(
             forward, untrained, caches, config.data, e.batch_size, progress, extra_draws
         )
         per_seq = {n: d["full"] for n, d in raw.items()}
-        scores[f"{base} (untrained)"] = _score(per_seq, caches, sets, protocol, e)
+        scores[f"{base} (untrained)"] = score_sets(per_seq, caches, sets, protocol, e)
 
     for run_dir, which, run_config, run_variables in run_vars:
         label = _run_label(run_config, run_dir, scores, which)
@@ -408,6 +455,7 @@ def evaluate(
         "primary": primary,
         "sequences": [s.name for s in sets],
         "point_draws": draws,
+        "whitening_powers": powers,
         "database": {s.name: list(s.database) for s in sets} if protocol == "split" else {},
         "methods": {
             name: {seq: res.to_dict() for seq, res in per_set.items()}

@@ -37,13 +37,16 @@ class Whitening:
     """x -> normalise((x - mean) @ projection).
 
     mean: float64 `[D]`; projection: float64 `[D, K]` (K <= D principal directions, each
-    scaled by its eigenvalue ** power); power, fitted_on: how it was made (for the record).
+    scaled by its eigenvalue ** power); power, fitted_on: how it was made (for the record);
+    validation: ((power, mean validation max F1), ...) of every power tried when the power
+    was chosen on validation sequences (evaluation/whitening_choice.py), else ().
     """
 
     mean: np.ndarray
     projection: np.ndarray
     power: float
     fitted_on: int
+    validation: tuple[tuple[float, float], ...] = ()
 
     @property
     def input_dim(self) -> int:
@@ -78,6 +81,7 @@ class Whitening:
             projection=self.projection,
             power=self.power,
             fitted_on=self.fitted_on,
+            validation=np.asarray(self.validation, np.float64).reshape(-1, 2),
         )
         tmp.replace(path)  # a reader never sees half a file
         return path
@@ -112,6 +116,8 @@ def load_whitening(path: str | os.PathLike) -> Whitening:
                 np.asarray(f["projection"], np.float64),
                 float(f["power"]),
                 int(f["fitted_on"]),
+                # Files written before powers were chosen on validation have none.
+                tuple(map(tuple, f["validation"].tolist())) if "validation" in f else (),
             )
     except (OSError, KeyError, ValueError, zipfile.BadZipFile) as err:
         raise CheckpointError(f"whitening file {path}: unreadable ({err})") from err

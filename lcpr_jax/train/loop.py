@@ -17,6 +17,7 @@ import numpy as np
 from tqdm import tqdm
 
 from lcpr_jax import multihost
+from lcpr_jax.data.pipeline import val_splits
 from lcpr_jax.errors import ConfigError, TrainingError
 from lcpr_jax.models import build_model
 from lcpr_jax.models.inputs import check_lidar_only
@@ -88,18 +89,6 @@ def validate(model, variables, caches, config, forward=None) -> dict:
                     result.recall_at.get("1", float("nan"))
                 )
     return {k: float(np.mean(v)) for k, v in scores.items()}
-
-
-def _val_splits(data_config) -> list[tuple[str, str]]:
-    """`data.val_splits` as (database, queries) name pairs (ConfigError naming a bad one)."""
-    out = []
-    for pair in data_config.get("val_splits", ()) or ():
-        if len(pair) != 2:
-            raise ConfigError(
-                f"data.val_splits entry {tuple(pair)}: expected (database, queries) sequences"
-            )
-        out.append((str(pair[0]), str(pair[1])))
-    return out
 
 
 def _make_val_forward(model):
@@ -197,7 +186,7 @@ def train_and_evaluate(config, workdir: str | os.PathLike, *, train_caches=None,
         train_caches = _open_caches(config.data, config.data.train_sequences)
     if val_caches is None:
         val_caches = _open_caches(config.data, config.data.val_sequences)
-        splits = _val_splits(config.data)
+        splits = val_splits(config.data)
         if splits:
             opened = _open_caches(config.data, [s for pair in splits for s in pair])
             val_caches = [*val_caches, *zip(opened[::2], opened[1::2], strict=True)]

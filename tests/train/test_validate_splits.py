@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 import lcpr_jax.embed
+from lcpr_jax.data.pipeline import val_splits
 from lcpr_jax.errors import ConfigError
-from lcpr_jax.train.loop import _val_splits, validate
+from lcpr_jax.train.loop import validate
 from tests.train.tiny_data import tiny_config
 
 
@@ -44,7 +45,7 @@ def test_split_pairs_are_scored_by_the_split_protocol_and_averaged(monkeypatch):
 def test_val_splits_are_checked():
     config = tiny_config()
     config.data.val_splits = (("10", "11"),)
-    assert _val_splits(config.data) == [("10", "11")]
+    assert val_splits(config.data) == [("10", "11")]
     config.data.val_splits = (("10",),)
     with pytest.raises(ConfigError, match="data.val_splits entry"):
-        _val_splits(config.data)
+        val_splits(config.data)
