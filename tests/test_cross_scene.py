@@ -197,6 +197,8 @@ def test_markdown_shows_mean_and_spread_the_rule_and_the_budget():
     bench = bt.merge(_columns(), _fake_results())
     bench["wall_time_s"] = 120.0
     bench["budget"] = "Budget of every trained row: 400 steps."
+    chosen = {"power": -0.5, "validation": {"-0.25": 0.7, "-0.5": 0.8}}
+    bench["whitening_powers"] = {"": {"LCPR + whitening": chosen}}
     table = bt.markdown(bench, recall_columns=("winter",))
     lines = table.splitlines()
     header = next(line for line in lines if line.startswith("| Method | same"))
@@ -212,6 +214,7 @@ def test_markdown_shows_mean_and_spread_the_rule_and_the_budget():
     assert "Budget of every trained row: 400 steps." in table
     assert "Target: fused mean >= pointnetvlad on 1 of 2 columns: met." in table
     assert "Wall time: 2.0 min" in table
+    assert "chosen on the validation sequences" in table and "(LCPR + whitening -0.5)" in table
 
 
 def test_columns_are_checked():
@@ -313,7 +316,8 @@ def test_pool_takes_every_town_of_every_run(tmp_path):
     with pytest.raises(ConfigError, match="other columns or towns"):
         bt.pool({"s0": first, "x": other})
 
-    for name, bench in (("s0", first), ("s1", second)):
+    for name, bench, power in (("s0", first, -0.25), ("s1", second, -0.5)):
+        bench["whitening_powers"] = {"": {"LCPR + whitening": {"power": power}}}
         (tmp_path / name).mkdir()
         (tmp_path / name / "benchmark.json").write_text(json.dumps(bench))
     out = tmp_path / "pooled"
@@ -321,5 +325,6 @@ def test_pool_takes_every_town_of_every_run(tmp_path):
     assert code == 0
     table = (out / "benchmark.md").read_text()
     assert "2 training runs pooled" in table and "| LCPR | 0.750 ± " in table
+    assert "s0: Whitened rows: power -0.25 " in table and "s1: Whitened rows: power -0.5 " in table
     assert json.loads((out / "benchmark.json").read_text())["pooled"] == ["s0", "s1"]
     assert pool_benchmarks.main([str(tmp_path / "missing"), "--out", str(out)]) == 2

@@ -67,11 +67,11 @@ def markdown_table(results: dict) -> str:
             "LCPR's branches weigh equally in its global descriptor (model.branch_weighting): "
             "each is L2-normalised before the concatenation."
         ]
-    lines += _whitening_lines(results.get("whitening_powers") or {})
+    lines += whitening_lines(results.get("whitening_powers") or {})
     return "\n".join(lines) + "\n"
 
 
-def _whitening_lines(powers: dict) -> list[str]:
+def whitening_lines(powers: dict) -> list[str]:
     """The line saying which power whitened each "+ whitening" row, and how it was chosen."""
     if not powers:
         return []

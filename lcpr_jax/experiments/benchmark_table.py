@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from lcpr_jax.errors import ConfigError
+from lcpr_jax.evaluation.report import whitening_lines
 from lcpr_jax.retrieval.whitening import WHITENED_ROW
 
 PRIMARY = "LCPR"
@@ -353,6 +354,9 @@ def markdown(bench: dict, recall_columns=(), title: str = "Synthetic cross-scene
         lines += ["; ".join(counts) + ".", ""]
     if bench.get("budget"):
         lines += [bench["budget"], ""]
+    # {run: {whitened row: power record}}, run "" in a benchmark of one run.
+    for run, powers in (bench.get("whitening_powers") or {}).items():
+        lines += [f"{run}: {line}" if run else line for line in whitening_lines(powers)] + [""]
     comps = compare(bench)
     behind = [c for c in comps if c["verdict"] == "behind"]
     within = [c for c in comps if c["verdict"] == "within"]

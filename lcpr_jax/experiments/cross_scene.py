@@ -159,20 +159,25 @@ def run_benchmark(
         )
 
     results: dict[str, list] = {}
+    whitening_powers: dict = {}
     loop_cols = [c for c in columns if c.protocol == "loop"]
     if loop_cols:
         res = score("loop", [s for c in loop_cols for s in c.sequences], "loop")
         for c in loop_cols:
             results[c.name] = [res] * len(c.towns)
+        # Every call whitens with the fits of the first (`whitenings`): one power a row.
+        whitening_powers = res.get("whitening_powers", {})
     for i, c in enumerate(columns):
         if c.protocol == "split":
             results[c.name] = [score("split", town, f"{i}_{k}") for k, town in enumerate(c.towns)]
+            whitening_powers = whitening_powers or results[c.name][0].get("whitening_powers", {})
     phases["eval"] = time.perf_counter() - t
 
     bench = benchmark_table.merge(columns, results)
     bench["recall_columns"] = list(b.recall_columns)
     bench["variant"] = str(config.get("variant", ""))
     bench["budget"] = budget_text(config)
+    bench["whitening_powers"] = {"": whitening_powers} if whitening_powers else {}
     bench["wall_time_s"] = time.perf_counter() - start
     bench["phases_s"] = phases
     bench["phases"] = ", ".join(f"{k} {v / 60:.1f} min" for k, v in phases.items())

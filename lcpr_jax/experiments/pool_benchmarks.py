@@ -46,6 +46,11 @@ def pooled_benchmark(workdirs, recall_columns=None) -> dict:
         "every town of every run (a row the same in every run, over its towns once)."
     )
     bench["pooled"] = list(benches)
+    bench["whitening_powers"] = {
+        run: powers
+        for run, b in benches.items()
+        for powers in (b.get("whitening_powers") or {}).values()
+    }
     title = f"Synthetic cross-scene benchmark, {len(benches)} training runs pooled"
     bench["table"] = benchmark_table.markdown(bench, tuple(recall), title=title)
     return bench
