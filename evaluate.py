@@ -66,6 +66,7 @@ def main(argv):
     from lcpr_jax.evaluation.plan import (
         EVALUATION_MODEL_KEYS,
         model_keys_given,
+        overrides_given,
         resolve_config,
     )
     from lcpr_jax.evaluation.run import evaluate
@@ -74,19 +75,18 @@ def main(argv):
     try:
         _INIT_PROCESSES()
         args = sys.argv[1:]
-        explicit = any(a.startswith("--config") for a in args)
         # A config file (not only --config.K=V overrides) names the data to evaluate on.
-        data_given = any(a == "--config" or a.startswith("--config=") for a in args)
+        file_given = any(a == "--config" or a.startswith("--config=") for a in args)
         model_keys, ignored = model_keys_given(args)
         if ignored and (Path(_WORKDIR.value) / CONFIG_FILE).is_file():
             print(
-                f"note: {', '.join('model.' + k for k in ignored)} ignored: the network is "
-                f"the trained run's (only {', '.join(EVALUATION_MODEL_KEYS)} may be chosen "
-                "at evaluation)",
+                f"note: {', '.join(ignored)} ignored: the network and its inputs are the "
+                f"trained run's (only model.{', model.'.join(EVALUATION_MODEL_KEYS)} may be "
+                "chosen at evaluation)",
                 file=sys.stderr,
             )
         config = resolve_config(
-            _CONFIG.value, Path(_WORKDIR.value), explicit, data_given, model_keys
+            _CONFIG.value, Path(_WORKDIR.value), file_given, overrides_given(args), model_keys
         )
         results = evaluate(
             config,

@@ -180,11 +180,11 @@ def test_explicit_config_supplies_data_but_keeps_trained_inputs(kitti_run):
 
     cli = usvinland.get_config("")  # the paper size: its inputs must not win
     cli.data.root = "/somewhere/usv"
-    config = resolve_config(cli, kitti_run, cli_given=True, data_given=True)
+    config = resolve_config(cli, kitti_run, file_given=True)
     assert config.data.format == "generic" and config.data.root == "/somewhere/usv"
     assert tuple(config.eval.sequences) == ("H05_9_115_700", "N03_2_80_536")
     assert tuple(config.data.image_size) == (48, 128) and config.data.num_points == 1024
     assert config.model.token_dim == 64  # the model is the trained run's
     # Eval-only overrides (no config file) keep the trained data section.
-    kept = resolve_config(cli, kitti_run, cli_given=True, data_given=False)
+    kept = resolve_config(cli, kitti_run, overrides=["eval.point_draws"])
     assert kept.data.format == "kitti"

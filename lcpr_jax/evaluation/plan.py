@@ -77,16 +77,19 @@ EVALUATION_MODEL_KEYS = ("branch_weighting",)
 
 
 def resolve_config(
-    cli_config, workdir: Path, cli_given: bool, data_given: bool = False, model_keys=()
+    cli_config, workdir: Path, file_given: bool = False, overrides=(), model_keys=()
 ):
-    """The run's saved config (workdir/config.json), with the eval section of the command
-    line's config when one was given; the command line's config alone when none is saved.
+    """The config an evaluation of the run in `workdir` uses: its saved config.json, with
+    what the command line chose; the command line's config alone when none is saved.
 
-    `data_given` (a config file named on the command line, e.g. configs/usvinland.py): its
-    data section (format, root, sequences, cache) replaces the saved one too, except the
-    network's input keys (TRAINED_INPUT_KEYS), which stay as trained; model and checkpoint
-    come from the workdir, but for `model_keys` (of EVALUATION_MODEL_KEYS), taken from the
-    command line's config."""
+    `file_given` (a config file named on the command line, e.g. configs/usvinland.py): its
+    eval section replaces the saved one, and its data section (format, root, sequences,
+    cache) too, except the network's input keys (TRAINED_INPUT_KEYS), which stay as
+    trained. `overrides`: the dotted keys of the `--config.K=V` given ("eval.point_draws",
+    "data.root"); without a file each replaces the saved value and nothing else does (the
+    rest of the eval section stays the run's own, not the default variant's); a trained
+    input key stays as trained. Model and checkpoint come from the workdir, but for
+    `model_keys` (of EVALUATION_MODEL_KEYS), taken from the command line's config."""
     from lcpr_jax.runs.config_store import CONFIG_FILE, read_config
 
     if not (Path(workdir) / CONFIG_FILE).is_file():
@@ -94,14 +97,18 @@ def resolve_config(
     import ml_collections
 
     saved = read_config(workdir)
-    if cli_given:
+    if file_given:
         saved.eval = ml_collections.ConfigDict(cli_config.eval.to_dict())
-    if data_given:
         data = cli_config.data.to_dict()
         for key in TRAINED_INPUT_KEYS:
             if key in saved.data:
                 data[key] = saved.data[key]
         saved.data = ml_collections.ConfigDict(data)
+    else:
+        for dotted in overrides:
+            section, _, key = dotted.partition(".")
+            if section in ("eval", "data") and key and key not in TRAINED_INPUT_KEYS:
+                _set_dotted(saved, dotted, _get_dotted(cli_config, dotted))
     for key in model_keys:
         if key not in EVALUATION_MODEL_KEYS:
             raise ValueError(f"model.{key} is the trained run's: {EVALUATION_MODEL_KEYS=}")
@@ -109,10 +116,35 @@ def resolve_config(
     return saved
 
 
+def _get_dotted(config, dotted: str):
+    for key in dotted.split("."):
+        config = config[key]
+    return config
+
+
+def _set_dotted(config, dotted: str, value) -> None:
+    """config[a][b] = value for "a.b", where the saved value's type may differ (a key a
+    release added, an old run's None)."""
+    *parents, last = dotted.split(".")
+    for key in parents:
+        config = config[key]
+    if last in config:
+        del config[last]
+    config[last] = value
+
+
+def overrides_given(args) -> list[str]:
+    """The dotted keys of the `--config.K=V` arguments among `args`."""
+    prefix = "--config."
+    return [a.removeprefix(prefix).partition("=")[0] for a in args if a.startswith(prefix)]
+
+
 def model_keys_given(args) -> tuple[list[str], list[str]]:
-    """Command-line args -> (EVALUATION_MODEL_KEYS set with --config.model.K=V, the other
-    model keys set that way, which evaluation ignores)."""
-    prefix = "--config.model."
-    given = [a.removeprefix(prefix).partition("=")[0] for a in args if a.startswith(prefix)]
-    used = [k for k in given if k in EVALUATION_MODEL_KEYS]
-    return used, [k for k in given if k not in EVALUATION_MODEL_KEYS]
+    """Command-line args -> (EVALUATION_MODEL_KEYS set with --config.model.K=V, the dotted
+    keys set that way that evaluation ignores: the other model keys and the network's
+    input keys of data)."""
+    given = overrides_given(args)
+    model = [k.removeprefix("model.") for k in given if k.startswith("model.")]
+    used = [k for k in model if k in EVALUATION_MODEL_KEYS]
+    inputs = [k for k in given if k.startswith("data.") and k[5:] in TRAINED_INPUT_KEYS]
+    return used, [f"model.{k}" for k in model if k not in EVALUATION_MODEL_KEYS] + inputs
