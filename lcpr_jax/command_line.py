@@ -4,6 +4,7 @@ traceback (a syntax error in the file, an unknown key, an override of the wrong 
 from __future__ import annotations
 
 import ast
+import re
 import sys
 
 from absl import flags
@@ -96,12 +97,38 @@ def describe(err: Exception, argv) -> str:
     if isinstance(err, OSError):
         return f"config file {_config_file(argv)}: not found or unreadable"
     if isinstance(err, AttributeError | KeyError):
-        key = str(err).strip("\"'")
+        # The key is the message's first name: ml_collections may quote it twice and add
+        # "Did you mean ...".
+        found = re.search(r"[A-Za-z_]\w*", str(err.args[0]) if err.args else str(err))
+        key = found.group(0) if found else ""
         arg = _override_naming(argv, key)
         if arg:
-            return f"{arg}: the config has no key {key!r}, expected one of its keys (a typo?)"
+            return f"{arg}: the config has no key {key!r}{_key_hint(argv, arg, key)}"
     message = str(err).splitlines()[0] if str(err) else ""
     return f"--config {_config_file(argv)}: reading it raised {type(err).__name__} {message}"
+
+
+def _key_hint(argv, arg: str, key: str) -> str:
+    """ ", did you mean 'K'?" from the keys beside `key` in the config file, else the keys
+    there when they are few, else " (a typo?)"."""
+    import difflib
+
+    parts = arg[len("--config.") :].split("=", 1)[0].split(".")
+    parent = ".".join(parts[: parts.index(key)] if key in parts else parts[:-1])
+    try:
+        section = load_config(_config_file(argv))
+        for part in parent.split(".") if parent else ():
+            section = section[part]
+        keys = [str(k) for k in section.keys()]
+    except Exception:  # the file or the section cannot be read: no hint, still the sentence
+        return " (a typo?)"
+    where = f"{parent}." if parent else ""
+    close = difflib.get_close_matches(key, keys, n=1)
+    if close:
+        return f", did you mean --config.{where}{close[0]}?"
+    if len(keys) <= 12:
+        return f"; {parent or 'the config'} has {', '.join(sorted(keys))}"
+    return " (a typo?)"
 
 
 def _is_sequence_field(dotted: str) -> bool:

@@ -117,6 +117,9 @@ OVERRIDES = {
     "wrong type": (["--config.train.max_steps=abc"], ["--config.train.max_steps=abc"]),
     "wrong tuple": (["--config.data.image_size=abc"], ["--config.data.image_size=abc"]),
     "unknown key": (["--config.train.nosuchkey=1"], ["'nosuchkey'"]),
+    # ml_collections words a near miss otherwise (a suggestion inside the key's quotes).
+    "misspelt key": (["--config.train.max_stpes=3"], ["did you mean --config.train.max_steps"]),
+    "misspelt section": (["--config.tran.max_steps=3"], ["'tran'", "--config.train?"]),
     "unknown variant": ([], ["nosuchvariant"]),
 }
 
