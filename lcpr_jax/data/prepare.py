@@ -326,18 +326,62 @@ def main(argv=None) -> int:
         description="Preprocess sequences (resized images, resampled scans, positions, "
         "timestamps) into the cache that training and evaluation read.",
     )
-    parser.add_argument("--format", required=True, choices=sorted(READERS))
+    parser.add_argument(
+        "--format", required=True, choices=sorted(READERS), help="dataset layout to read"
+    )
     parser.add_argument("--root", required=True, help="dataset folder")
     parser.add_argument("--sequences", required=True, nargs="+", help="e.g. 00 02, or NCLT dates")
     parser.add_argument("--out", default="", help="cache folder (default: <root>/cache)")
-    parser.add_argument("--image-size", type=int, nargs=2, default=(96, 320), metavar=("H", "W"))
-    parser.add_argument("--num-points", type=int, default=8192)
-    parser.add_argument("--max-range", type=float, default=0.0, help="metres; 0 keeps all")
-    parser.add_argument("--ground-normalise", action="store_true")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the point resampling")
-    parser.add_argument("--max-gap-factor", type=float, default=5.0)
-    parser.add_argument("--allow-time-gaps", action="store_true")
-    parser.add_argument("--workers", type=int, default=2, help="threads reading frames ahead")
+    image_size = (96, 320)
+    parser.add_argument(
+        "--image-size",
+        type=int,
+        nargs=2,
+        default=image_size,
+        metavar=("H", "W"),
+        help="pixels the camera images are resized to; unused when LiDAR-only "
+        f"(default: {image_size[0]} {image_size[1]})",
+    )
+    parser.add_argument(
+        "--num-points",
+        type=int,
+        default=8192,
+        help="points kept per scan: a random subset, or repeats when the scan has fewer "
+        "(default: %(default)s)",
+    )
+    parser.add_argument(
+        "--max-range",
+        type=float,
+        default=0.0,
+        help="drop points farther than this from the sensor, metres; 0 keeps all "
+        "(default: %(default)s)",
+    )
+    parser.add_argument(
+        "--ground-normalise",
+        action="store_true",
+        help="shift each kept scan's heights so its 5th percentile of z (the ground) is at 0",
+    )
+    parser.add_argument(
+        "--seed", type=int, default=0, help="seed of the point resampling (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--max-gap-factor",
+        type=float,
+        default=5.0,
+        help="stop with an error where two consecutive timestamps are more than this many "
+        "median frame periods apart; 0 skips the check (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--allow-time-gaps",
+        action="store_true",
+        help="accept any gap between consecutive timestamps (they must still increase)",
+    )
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=2,
+        help="threads reading frames ahead; 1 or less: none (default: %(default)s)",
+    )
     parser.add_argument(
         "--range-image",
         type=int,
@@ -353,7 +397,8 @@ def main(argv=None) -> int:
         default=0.0,
         metavar="M",
         help="also store voxel-downsampled full scans for geometric verification of loops "
-        "(evaluate's eval.verify_voxel, 0.6 by default); 0: not now (evaluation makes them)",
+        "(evaluate's eval.verify_voxel, 0.6 there by default); 0: not now, evaluation makes "
+        "them (default: %(default)s)",
     )
     parser.add_argument(
         "--lidar-only",

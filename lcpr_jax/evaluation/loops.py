@@ -113,8 +113,18 @@ def main(argv=None) -> int:
     parser.add_argument("--workdir", required=True, help="training workdir (checkpoint, config)")
     parser.add_argument("--sequence", required=True, help="sequence to search, e.g. 02")
     parser.add_argument("--out", required=True, help="output file, e.g. loops.g2o")
-    parser.add_argument("--format", choices=("g2o", "csv"), default="g2o")
-    parser.add_argument("--checkpoint", default="best", help="best | latest | step folder")
+    parser.add_argument(
+        "--format",
+        choices=("g2o", "csv"),
+        default="g2o",
+        help="g2o: one EDGE_SE3:QUAT line a loop (match -> query); csv: one row a loop "
+        "(query, match, distance, fitness, x y z qx qy qz qw) (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--checkpoint",
+        default="best",
+        help="best | latest | step folder (default: %(default)s)",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress output")
     args = parser.parse_args(argv)
     try:

@@ -326,8 +326,15 @@ def main(argv=None) -> int:
     )
     parser.add_argument("--real", required=True, help="real KITTI sequence folder (velodyne/)")
     parser.add_argument("--synthetic", required=True, help="synthetic sequence folder")
-    parser.add_argument("--png", default=None, help="side-by-side PNG (<synthetic>/realism.png)")
-    parser.add_argument("--frames", type=int, default=12, help="scans per sequence for statistics")
+    parser.add_argument(
+        "--png", default=None, help="side-by-side PNG (default: <synthetic>/realism.png)"
+    )
+    parser.add_argument(
+        "--frames",
+        type=int,
+        default=12,
+        help="scans per sequence for statistics (default: %(default)s)",
+    )
     args = parser.parse_args(argv)
     png = args.png or str(Path(args.synthetic) / "realism.png")
     try:

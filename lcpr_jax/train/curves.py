@@ -105,9 +105,13 @@ def plot_curves(workdir: str | Path, out: str | Path | None = None) -> Path:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("workdir", help="training workdir holding metrics.jsonl")
-    parser.add_argument("--out", help="PNG to write (default DIR/training_curves.png)")
+    parser = argparse.ArgumentParser(
+        prog="python -m lcpr_jax.train.curves",
+        description="Plot a training workdir's metrics.jsonl (loss, triplet statistics, "
+        "validation max F1 and Recall@1 against step) into DIR/training_curves.png.",
+    )
+    parser.add_argument("workdir", metavar="DIR", help="training workdir holding metrics.jsonl")
+    parser.add_argument("--out", help="PNG to write (default: DIR/training_curves.png)")
     args = parser.parse_args(argv)
     try:
         out = plot_curves(args.workdir, args.out)

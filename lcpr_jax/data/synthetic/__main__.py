@@ -90,7 +90,8 @@ def main(argv=None) -> int:
         "--lens-distortion",
         default=None,
         metavar="K1,K2[,P1,P2,K3]",
-        help="render through a distorting lens (OpenCV's coefficients, e.g. -0.3,0.1) and "
+        help="render through a distorting lens (OpenCV's coefficients, e.g. "
+        "--lens-distortion=-0.3,0.1: with '=' for a negative first one) and "
         "write distortion.txt beside calib.txt; default: rectified images as KITTI's",
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
