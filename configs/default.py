@@ -2,13 +2,13 @@
 
 Train the demo default on the synthetic world (generated on first use):
   python train.py --config configs/default.py --workdir runs/demo
-Paper sizes (DESIGN.md section 1), e.g. on a KITTI copy:
+Paper sizes (docs/DESIGN.md section 1), e.g. on a KITTI copy:
   python train.py --config configs/default.py:paper --workdir runs/kitti \
       --config.data.format=kitti --config.data.root=/data/kitti/dataset
 Variants are chosen after a colon and may be combined with '+':
   configs/default.py:tiny, configs/default.py:paper+lidar_only
 Ablations (paper Tables IV and V): image_only, lidar_only, fusion_only, concat,
-no_interaction, concat_fusion.
+no_interaction, concat_fusion; not in the paper: points_fusion.
 Baselines (paper Tables I-III), sized as their papers at `paper`, small otherwise:
 netvlad, pointnetvlad, overlap_transformer, late_fusion, projection_fusion, e.g.
   configs/default.py:paper+pointnetvlad, configs/default.py:tiny+late_fusion
@@ -297,7 +297,7 @@ def _data_config(size: str) -> ml_collections.ConfigDict:
     # Validation by the split protocol too: (database, queries) pairs of sequences; the
     # checkpoint score is the mean over val_sequences (loop) and these.
     d.val_splits = ()
-    # Inputs of the network (DESIGN.md section 1).
+    # Inputs of the network (docs/DESIGN.md section 1).
     d.image_size = (96, 320)  # (H, W)
     d.num_points = 8192
     d.point_scale = 50.0  # metres are divided by this before the network
@@ -308,7 +308,7 @@ def _data_config(size: str) -> ml_collections.ConfigDict:
     d.range_image = ml_collections.ConfigDict(
         dict(height=0, width=0, fov_up=3.0, fov_down=-25.0, max_range=50.0)
     )
-    # Training tuples (DESIGN.md section 2).
+    # Training tuples (docs/DESIGN.md section 2).
     d.d_pos = 5.0
     d.d_neg = 50.0
     d.time_exclusion_s = 10.0  # same-sequence positives closer in time are skipped
