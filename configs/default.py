@@ -356,6 +356,9 @@ def _data_config(size: str) -> ml_collections.ConfigDict:
     d.augment_point_dropout = 0.0
     d.augment_point_jitter = 0.0
     if size == "tiny":
+        # Its own towns (120 frames) beside the demo's, which the demo's would otherwise be
+        # asked to replace (data/pipeline.ensure_synthetic refuses).
+        d.root = "data/synthetic-tiny"
         d.image_size = (48, 128)
         d.num_points = 1024
         d.synthetic_sequences = (("00", "urban-loop", 0, 120), ("01", "urban-loop", 1, 120))

@@ -48,6 +48,32 @@ def _synthetic_complete(root: Path, sequence: str, preset: str, seed: int, num_f
     )
 
 
+def _another_town(root: Path, sequence: str, preset: str, seed: int, num_frames: int) -> str:
+    """ "urban-loop seed 0 with 400 frames" when `sequence` is a complete town of the current
+    world made with other arguments, else "" (none there, cut short, or of an older world
+    version or sensor, which are generated again)."""
+    from lcpr_jax.data.synthetic.generator import WORLD_VERSION
+
+    try:
+        made = json.loads((sequence_dir(root, sequence) / "synthetic.json").read_text())
+    except (OSError, json.JSONDecodeError):
+        return ""
+    current = made.get("complete") and made.get("sensor") == "real"
+    if not current or made.get("world_version") != WORLD_VERSION:
+        return ""
+    same = (made.get("preset"), made.get("seed"), made.get("num_frames")) == (
+        preset,
+        seed,
+        num_frames,
+    )
+    if same and not made.get("route_file"):
+        return ""  # the same town, incomplete on disk: generated again
+    route = f" along {made['route_file']}" if made.get("route_file") else ""
+    return (
+        f"{made.get('preset')} seed {made.get('seed')} with {made.get('num_frames')} frames{route}"
+    )
+
+
 def ensure_synthetic(data_config, sequences, progress: bool = True) -> None:
     """Generates every requested synthetic sequence not yet complete under `data.root`."""
     root = Path(data_config.root)
@@ -61,6 +87,15 @@ def ensure_synthetic(data_config, sequences, progress: bool = True) -> None:
         _, preset, seed, num_frames = specs[name]
         if _synthetic_complete(root, name, preset, int(seed), int(num_frames)):
             continue
+        other = _another_town(root, name, preset, int(seed), int(num_frames))
+        if other:
+            # Generating would delete it: another config's town (tiny's 120 frames where the
+            # demo's 400 are) is data a user made, and the two configs would take turns.
+            raise ConfigError(
+                f"{sequence_dir(root, name)}: holds {other}, but data.synthetic_sequences asks "
+                f"for {preset} seed {seed} with {num_frames} frames; give this config another "
+                "data.root, or delete that folder to generate it again"
+            )
         from lcpr_jax.data.synthetic import generate  # lazily: it needs Open3D
 
         quiet = {} if progress else {"progress": False}  # contract 3 plus its progress switch

@@ -69,6 +69,25 @@ def test_other_world_arguments_regenerate(tmp_path, fake_generate):
     assert fake_generate == [("00", "urban-loop", 0, 6)]  # the config asks for seed 0
 
 
+def test_another_configs_town_is_kept_and_named(tmp_path, fake_generate):
+    """A complete town of the current world made with other arguments (tiny's 120 frames
+    where the demo's 400 are) is someone's data: refused, not generated over."""
+    from lcpr_jax.data.synthetic.generator import WORLD_VERSION
+
+    d = synthetic_config(tmp_path)
+    write_kitti_sequence(tmp_path, "00", num_frames=4)
+    marker = {"preset": "urban-loop", "seed": 0, "num_frames": 4, "complete": True}
+    marker |= {"sensor": "real", "world_version": WORLD_VERSION}
+    (tmp_path / "sequences" / "00" / "synthetic.json").write_text(json.dumps(marker))
+    with pytest.raises(
+        ConfigError, match="holds urban-loop seed 0 with 4 frames.*another data.root"
+    ):
+        ensure_caches(d, ["00"], progress=False)
+    assert (
+        fake_generate == [] and len(list((tmp_path / "sequences" / "00").glob("velodyne/*"))) == 4
+    )
+
+
 def test_unknown_synthetic_sequence(tmp_path, fake_generate):
     with pytest.raises(ConfigError, match="'07': not in data.synthetic_sequences"):
         ensure_caches(synthetic_config(tmp_path), ["07"], progress=False)
