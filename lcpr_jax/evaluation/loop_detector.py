@@ -14,6 +14,7 @@ from lcpr_jax.evaluation import verify
 from lcpr_jax.evaluation.point_draws import normalised_mean
 from lcpr_jax.evaluation.pose_graph import Loop
 from lcpr_jax.models.inputs import (
+    IMAGES,
     RANGE_IMAGES,
     check_inputs,
     lidar_only_models,
@@ -205,8 +206,9 @@ class LoopDetector:
         none is recorded).
         """
         from lcpr_jax.export import load
+        from lcpr_jax.export.jax_artifact import JAX_FILE
         from lcpr_jax.export.model_card import data_config, evaluated, export_folder, read_card
-        from lcpr_jax.export.onnx_artifact import OnnxDescriptor
+        from lcpr_jax.export.onnx_artifact import ONNX_FILE, OnnxDescriptor
         from lcpr_jax.retrieval.whitening import Whitening, load_whitening
 
         card = read_card(path)
@@ -224,17 +226,18 @@ class LoopDetector:
             point_draws = settings["point_draws"]
         options = dict(whitening=whitening, point_draws=point_draws)
         data = data_config(card)
-        if Path(path).suffix == ".onnx":
-            run = OnnxDescriptor(path)
-            detector = cls(lambda v, *a, **k: None, {}, data, threshold, min_gap, **options)
-            # onnxruntime runs outside jit: replace the jitted forward, same signature.
-            detector._forward = lambda _v, images, points, **extra: run(
-                images, points, *extra.values()
-            )
-            return detector
-        exported = load(path)
-        forward = lambda _v, images, points, **extra: exported(images, points, *extra.values())  # noqa: E731
-        return cls(forward, {}, data, threshold, min_gap, **options)
+        stand_in = _ExportedInputs(card)
+        path = Path(path)
+        if path.is_dir() and not (path / JAX_FILE).is_file() and (path / ONNX_FILE).is_file():
+            path = path / ONNX_FILE  # exported with --formats onnx alone
+        run = OnnxDescriptor(path) if path.suffix == ".onnx" else load(path)
+        detector = cls(stand_in, {}, data, threshold, min_gap, **options)
+        # The exported function replaces the forward (onnxruntime runs outside jit); it
+        # always takes images, zeros for a LiDAR-only network (they are not read).
+        detector._forward = lambda _v, images, points, **extra: run(
+            stand_in.images_for(images, points), points, *extra.values()
+        )
+        return detector
 
     def __len__(self) -> int:
         return self._count
@@ -374,3 +377,29 @@ def pool_draws(rows) -> np.ndarray:
     the normalised mean of its point draws' rows, as evaluate.py pools a cache's."""
     rows = np.asarray(rows)
     return rows[0].astype(np.float32) if len(rows) == 1 else normalised_mean(rows)
+
+
+class _ExportedInputs:
+    """What LoopDetector asks of its model, answered from an export's model.json: the
+    inputs the exported function takes and which of them the network reads."""
+
+    def __init__(self, card: dict):
+        self.inputs = tuple(str(spec["name"]) for spec in card["inputs"])
+        shape = next(spec["shape"] for spec in card["inputs"] if spec["name"] == IMAGES)
+        self._image_shape = tuple(int(n) for n in shape[1:])
+        # Exports written before the card said so: their images were read (LCPR, late
+        # fusion) or, for a LiDAR-only network, need a frame's image all the same.
+        reads = bool(card.get("reads_images", True))
+        self._read = tuple(n for n in self.inputs if n != IMAGES or reads)
+
+    def inputs_read(self) -> tuple[str, ...]:
+        return self._read
+
+    def images_for(self, images, points):
+        """`images`, or zeros of the exported shape where the frame had none (LiDAR-only)."""
+        if images is not None:
+            return images
+        return np.zeros((len(points), *self._image_shape), np.float32)
+
+    def __call__(self, *args, **kwargs):  # never run: from_export replaces the forward
+        raise NotImplementedError("an export's stand-in is not a network")

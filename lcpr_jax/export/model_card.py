@@ -12,6 +12,8 @@ from lcpr_jax.data.preprocess import IMAGE_MEAN, IMAGE_STD, RESAMPLE_SEED
 from lcpr_jax.data.range_cache import range_image_params
 from lcpr_jax.errors import DataError
 from lcpr_jax.export.descriptor import DescriptorSpec
+from lcpr_jax.models import build_model
+from lcpr_jax.models.inputs import reads_images
 from lcpr_jax.runs.config_store import config_fingerprint
 
 CARD_FILE = "model.json"
@@ -68,6 +70,9 @@ def build_card(
         "model": str(config.model.get("name", "lcpr")),
         "variant": str(config.get("variant", "")),
         "inputs": inputs,
+        # False (LCPR's lidar_only, pointnetvlad, ...): the images input is there, unread;
+        # feed zeros (LoopDetector.from_export does).
+        "reads_images": reads_images(build_model(config.model)),
         "output": {
             "name": "descriptor",
             "shape": ["b", spec.descriptor_dim],

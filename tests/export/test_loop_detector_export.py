@@ -123,3 +123,27 @@ def test_an_export_of_an_unevaluated_run_says_so(tiny_export):
     detector = LoopDetector.from_export(tiny_export.out, min_gap=2)
     assert detector.threshold is None and detector.point_draws == 1
     assert detector.whitening is None
+
+
+def test_a_lidar_only_export_of_onnx_alone_takes_frames_without_images(tmp_path):
+    """An export of a network that reads no images (its ONNX still has the input) runs on
+    frames with image None, and its folder serves when it holds only descriptor.onnx."""
+    import json
+
+    from lcpr_jax.export.__main__ import main
+    from tests.export.conftest import write_run
+    from tests.export.frames import config_for, variables_for
+
+    config = config_for("tiny+lidar_only")
+    variables = variables_for(config)
+    workdir, out = tmp_path / "run", tmp_path / "run" / "export"
+    write_run(workdir, config, variables)
+    assert main(["--workdir", str(workdir), "--out", str(out), "--formats", "onnx"]) == 0
+    assert not (out / "descriptor.jaxexport").exists()
+    assert json.loads((out / "model.json").read_text())["reads_images"] is False
+    trained = LoopDetector.from_variables(config, variables, min_gap=2)
+    exported = LoopDetector.from_export(out, min_gap=2)
+    for _, scan in generated_frames(3, seed=13):
+        trained.add(None, scan)
+        exported.add(None, scan)
+    assert np.abs(exported.descriptors - trained.descriptors).max() < TOLERANCE
