@@ -133,10 +133,11 @@ class Checkpoints:
             )
         except Exception as err:  # Orbax raises many types for damaged files
             raise CheckpointError(
-                f"checkpoint {path}: cannot be restored ({type(err).__name__}: "
-                f"{str(err).splitlines()[0][:120] if str(err) else ''}); it is corrupt or "
-                "incompatible (delete it or use another --workdir)"
+                f"checkpoint {path}: cannot be restored ({_reason(err)}); it is corrupt or "
+                f"incompatible (other steps on disk: {_other_steps(path)}; delete it to resume "
+                "from the latest of them, or use another --workdir)"
             ) from err
+        _check_finite(restored["variables"], path)
         # Fresh uncommitted arrays, like those of a new run: Orbax's arrays are committed to
         # a device, which changes the jit signature and would recompile every step function.
         fresh = lambda tree: jax.tree.map(lambda x: jax.numpy.asarray(np.asarray(x)), tree)  # noqa: E731
@@ -226,14 +227,44 @@ def load_variables(workdir: str | os.PathLike, which: str = "best"):
         variables = dict(restored["variables"])
     except Exception as err:
         raise CheckpointError(
-            f"checkpoint {path}: cannot be restored ({type(err).__name__}); it is corrupt or "
-            "not an lcpr_jax checkpoint"
+            f"checkpoint {path}: cannot be restored ({_reason(err)}); it is corrupt or not an "
+            f"lcpr_jax checkpoint (other steps on disk: {_other_steps(path)})"
         ) from err
     if "params" not in variables:
         raise CheckpointError(f"checkpoint {path}: has no params; not an lcpr_jax checkpoint")
+    _check_finite(variables, path)
     variables.setdefault("batch_stats", {})
     variables = jax.tree.map(jax.numpy.asarray, variables)
     return config, variables
+
+
+def _reason(err: Exception) -> str:
+    """The exception's type and first words (Orbax and TensorStore messages run for lines)."""
+    text = str(err).splitlines()[0] if str(err) else ""
+    if len(text) > 100:
+        text = text[:100].rsplit(" ", 1)[0] + " ..."
+    return f"{type(err).__name__}: {text}" if text else type(err).__name__
+
+
+def _other_steps(path: Path) -> str:
+    """The other step folders beside the checkpoint `path` ("none" when there are none)."""
+    steps = sorted(int(e.name) for e in path.parent.iterdir() if e.name.isdigit())
+    others = [str(s) for s in steps if str(s) != path.name]
+    return "step " + ", ".join(others) if others else "none"
+
+
+def _check_finite(variables, path: Path) -> None:
+    """CheckpointError naming the first array of `variables` holding NaN or inf: damaged
+    bytes restore without error as such values (training never saves them: it stops on a
+    non-finite loss or gradient first)."""
+    leaves = jax.tree_util.tree_flatten_with_path(variables)[0]
+    for key_path, leaf in leaves:
+        if not np.isfinite(np.asarray(leaf)).all():
+            name = "/".join(str(getattr(k, "key", k)) for k in key_path)
+            raise CheckpointError(
+                f"checkpoint {path}: {name} holds NaN or inf values; its files are damaged "
+                f"(other steps on disk: {_other_steps(path)})"
+            )
 
 
 def _local_target(item: Path):

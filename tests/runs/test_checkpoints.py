@@ -98,6 +98,32 @@ def test_corrupt_checkpoint_is_an_error(tmp_path):
         Checkpoints(tmp_path, config).restore(_state(config))
 
 
+def test_damaged_values_are_an_error_naming_the_array_and_the_other_steps(tmp_path):
+    """Bytes damaged inside an array file restore without error, as NaN (a bad-input hunt
+    found evaluation scoring 0.000 and resuming blaming the learning rate)."""
+    config = tiny_config()
+    write_config(tmp_path, config)
+    ckpts = Checkpoints(tmp_path, config)
+    state = _state(config)
+    for step in (1, 2):
+        kernel = state.params["Dense_0"]["kernel"]
+        dense = {**state.params["Dense_0"], "kernel": kernel.at[0, 0].set(jnp.nan)}
+        params = {**state.params, "Dense_0": dense}
+        broken = state.replace(step=jnp.int32(step), params=params if step == 2 else state.params)
+        ckpts.save(step, broken, {"data": {"epoch": 0, "batch": step}}, best=False)
+    ckpts.close()
+    message = r"checkpoints/2: params/Dense_0/kernel holds NaN or inf .* steps on disk: step 1\)"
+    with pytest.raises(CheckpointError, match=message):
+        load_variables(tmp_path, "latest")
+    with pytest.raises(CheckpointError, match="Dense_0/kernel holds NaN"):
+        Checkpoints(tmp_path, config).restore(_state(config))
+    assert np.isfinite(
+        load_variables(tmp_path, str(tmp_path / "checkpoints" / "1"))[1]["params"]["Dense_0"][
+            "kernel"
+        ]
+    ).all()
+
+
 def test_foreign_files_and_missing_runs_are_errors(tmp_path):
     config = tiny_config()
     (tmp_path / "checkpoints").mkdir()
