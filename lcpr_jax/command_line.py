@@ -131,11 +131,17 @@ def _key_hint(argv, arg: str, key: str) -> str:
     return " (a typo?)"
 
 
+# Fields of names that are not sequences: `--config.model.branches=image,points` as typed.
+_NAME_FIELDS = ("model.branches",)
+
+
 def _is_sequence_field(dotted: str) -> bool:
-    """Fields that hold sequence names (data.train_sequences, eval.sequences, ...); not
-    data.synthetic_sequences, whose items are (name, preset, seed, frames) tuples."""
+    """Fields that hold names: sequences (data.train_sequences, eval.sequences, ...; not
+    data.synthetic_sequences, whose items are (name, preset, seed, frames) tuples) and
+    _NAME_FIELDS."""
     last = dotted.split(".")[-1]
-    return last.endswith("sequences") and last != "synthetic_sequences"
+    sequences = last.endswith("sequences") and last != "synthetic_sequences"
+    return sequences or dotted in _NAME_FIELDS
 
 
 def sequence_names(text: str) -> tuple[str, ...]:

@@ -43,12 +43,14 @@ def test_only_sequence_fields_are_rewritten():
         "03,04",
         "--config.data.synthetic_sequences=(('00','urban-loop',0,10),)",
         "--config.train.max_steps=00",
+        "--config.model.branches=image,points",
     ]
     assert quote_sequence_names(argv) == [
         "--config.eval.sequences=('00',)",
         "--config.data.train_sequences=('03', '04')",
         "--config.data.synthetic_sequences=(('00','urban-loop',0,10),)",
         "--config.train.max_steps=00",
+        "--config.model.branches=('image', 'points')",  # names too, as typed
     ]
 
 
