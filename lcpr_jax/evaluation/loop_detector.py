@@ -9,7 +9,7 @@ import numpy as np
 
 from lcpr_jax.data.preprocess import RESAMPLE_SEED, model_inputs, resample_points, resize_image
 from lcpr_jax.data.range_cache import range_image_params, supplied_extras
-from lcpr_jax.errors import DataError, checked_count
+from lcpr_jax.errors import ConfigError, DataError, checked_count
 from lcpr_jax.evaluation import verify
 from lcpr_jax.evaluation.point_draws import normalised_mean
 from lcpr_jax.evaluation.pose_graph import Loop
@@ -108,8 +108,8 @@ class LoopDetector:
         # None: no range images (the model may still project the resampled points itself).
         takes_them = bool(supplied_extras(data_config)) and takes(model, RANGE_IMAGES)
         self._range_params = range_image_params(data_config) if takes_them else None
-        self.threshold = None if threshold is None else float(threshold)
-        self.min_gap = int(min_gap)
+        self.threshold = None if threshold is None else _checked_threshold(threshold)
+        self.min_gap = _checked_min_gap(min_gap)
         self._variables = variables
         # LCPRNet with all three branches: its image and point parts at the same time (the
         # same descriptors; a batch-1 frame uses the second core, embed.BranchParallelForward).
@@ -207,10 +207,18 @@ class LoopDetector:
         """
         from lcpr_jax.export import load
         from lcpr_jax.export.jax_artifact import JAX_FILE
-        from lcpr_jax.export.model_card import data_config, evaluated, export_folder, read_card
+        from lcpr_jax.export.model_card import (
+            CARD_FILE,
+            data_config,
+            evaluated,
+            export_folder,
+            read_card,
+        )
         from lcpr_jax.export.onnx_artifact import ONNX_FILE, OnnxDescriptor
         from lcpr_jax.retrieval.whitening import Whitening, load_whitening
 
+        if Path(path).name == CARD_FILE:
+            path = Path(path).parent  # model.json named: the export it describes
         card = read_card(path)
         settings = evaluated(card)
         if whitening is None and settings["whitening"] is not None:
@@ -259,7 +267,7 @@ class LoopDetector:
             )
         image = np.asarray(image) if self._reads_images else None
         if image is not None and (
-            image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8
+            image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8 or not image.size
         ):
             raise DataError(
                 f"loop detector image: shape {image.shape} dtype {image.dtype}, "
@@ -377,6 +385,28 @@ def pool_draws(rows) -> np.ndarray:
     the normalised mean of its point draws' rows, as evaluate.py pools a cache's."""
     rows = np.asarray(rows)
     return rows[0].astype(np.float32) if len(rows) == 1 else normalised_mean(rows)
+
+
+def _checked_threshold(value) -> float:
+    """A detector's threshold as a float; ConfigError unless a finite number >= 0."""
+    try:
+        threshold = float(value)
+    except (TypeError, ValueError):
+        threshold = float("nan")
+    if not np.isfinite(threshold) or threshold < 0:
+        raise ConfigError(
+            f"loop detector threshold: {value!r}, expected a descriptor distance >= 0 "
+            "(or None: every best match)"
+        )
+    return threshold
+
+
+def _checked_min_gap(value) -> int:
+    """A detector's min_gap as an int; ConfigError unless a whole number >= 0."""
+    whole = isinstance(value, int | np.integer | float) and float(value).is_integer()
+    if isinstance(value, bool) or not whole or value < 0:
+        raise ConfigError(f"loop detector min_gap: {value!r}, expected frames, an integer >= 0")
+    return int(value)
 
 
 class _ExportedInputs:

@@ -108,6 +108,10 @@ def export_folder(path: str | os.PathLike) -> Path:
 def read_card(path: str | os.PathLike) -> dict:
     """The model.json of an export folder (or beside an exported file)."""
     path = Path(path)
+    if not path.exists():
+        raise DataError(
+            f"{path}: no such export folder or file (python -m lcpr_jax.export writes one)"
+        )
     file = export_folder(path) / CARD_FILE
     try:
         card = json.loads(file.read_text())

@@ -10,17 +10,27 @@ from pathlib import Path
 
 import numpy as np
 
-from lcpr_jax.errors import ConfigError
+from lcpr_jax.errors import CheckpointError, ConfigError
 from lcpr_jax.retrieval.whitening import WHITENED_ROW
 
 
 def saved_results(workdir) -> dict:
-    """`workdir/eval/results.json`, or {} when there is none or it is unreadable."""
+    """`workdir/eval/results.json`, or {} when there is none; CheckpointError when it is
+    there but unreadable (read as none, a detector would take every best match for a loop,
+    with no threshold)."""
     file = Path(workdir) / "eval" / "results.json"
-    try:
-        return json.loads(file.read_text()) if file.is_file() else {}
-    except json.JSONDecodeError:
+    if not file.is_file():
         return {}
+    try:
+        results = json.loads(file.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise CheckpointError(
+            f"{file}: unreadable ({type(err).__name__}); run evaluate.py again (it writes the "
+            "file anew) or delete it"
+        ) from err
+    if not isinstance(results, dict):
+        raise CheckpointError(f"{file}: not the results evaluate.py writes (a JSON object)")
+    return results
 
 
 def saved_results_of(workdir, which: str) -> dict:

@@ -107,3 +107,30 @@ def test_whitening_applies_to_every_described_frame(setup):
         det.add(img, scan)
     assert det.descriptors.shape == (4, 4)
     np.testing.assert_allclose(det.descriptors, whitening(raw), atol=1e-5)
+
+
+def test_bad_settings_and_an_empty_image_are_one_sentence(setup, tmp_path):
+    import json
+
+    from lcpr_jax.errors import CheckpointError, ConfigError
+    from lcpr_jax.runs.saved_evaluation import saved_threshold
+
+    config, model, variables, frames = setup
+    for threshold in ("abc", float("nan"), -1.0):
+        with pytest.raises(ConfigError, match="loop detector threshold"):
+            LoopDetector(model, variables, config.data, threshold=threshold)
+    for min_gap in (-1, 2.5, "50"):
+        with pytest.raises(ConfigError, match="loop detector min_gap"):
+            LoopDetector(model, variables, config.data, min_gap=min_gap)
+    det = LoopDetector(model, variables, config.data, threshold=np.float32(0.5), min_gap=50.0)
+    assert det.threshold == 0.5 and det.min_gap == 50
+    with pytest.raises(DataError, match="loop detector image: shape \\(0, 0, 3\\)"):
+        det.add(np.zeros((0, 0, 3), np.uint8), frames[0][1])
+    # A damaged results.json is said, not read as "no threshold" (every match a loop).
+    (tmp_path / "eval").mkdir()
+    (tmp_path / "eval" / "results.json").write_text("{trunc")
+    with pytest.raises(CheckpointError, match="results.json: unreadable"):
+        saved_threshold(tmp_path)
+    (tmp_path / "eval" / "results.json").write_text(json.dumps([1, 2]))
+    with pytest.raises(CheckpointError, match="not the results evaluate.py writes"):
+        saved_threshold(tmp_path)

@@ -147,3 +147,14 @@ def test_a_lidar_only_export_of_onnx_alone_takes_frames_without_images(tmp_path)
         trained.add(None, scan)
         exported.add(None, scan)
     assert np.abs(exported.descriptors - trained.descriptors).max() < TOLERANCE
+
+
+def test_a_missing_export_is_named_and_model_json_names_its_export(tiny_export, tmp_path):
+    import pytest
+
+    from lcpr_jax.errors import DataError
+
+    with pytest.raises(DataError, match=f"{tmp_path / 'none'}: no such export folder or file"):
+        LoopDetector.from_export(tmp_path / "none")
+    by_card = LoopDetector.from_export(tiny_export.out / "model.json", min_gap=2)
+    assert by_card.point_draws == LoopDetector.from_export(tiny_export.out).point_draws
