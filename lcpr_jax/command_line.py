@@ -96,6 +96,11 @@ def describe(err: Exception, argv) -> str:
         return lines[0] if lines else type(err).__name__
     if isinstance(err, OSError):
         return f"config file {_config_file(argv)}: not found or unreadable"
+    if isinstance(err, AttributeError) and "'get_config'" in str(err):
+        return (
+            f"config file {_config_file(argv)}: has no get_config(variant) function, expected "
+            "a Python file like configs/default.py"
+        )
     if isinstance(err, AttributeError | KeyError):
         # The key is the message's first name: ml_collections may quote it twice and add
         # "Did you mean ...".

@@ -143,6 +143,10 @@ def test_config_file_with_a_syntax_error(tmp_path, good, script):
     _one_sentence(result, "broken.py", "syntax error at line 1")
     missing = _run(script, f"--config={tmp_path / 'none.py'}", f"--workdir={good}", cwd=tmp_path)
     _one_sentence(missing, "none.py", "not found")
+    plain = tmp_path / "plain.py"
+    plain.write_text("x = 1\n")
+    result = _run(script, f"--config={plain}", f"--workdir={good}", cwd=tmp_path)
+    _one_sentence(result, "plain.py", "has no get_config(variant) function")
 
 
 def _truncate_latest(run: Path) -> Path:
