@@ -62,7 +62,7 @@ def main(argv):
     if len(argv) > 1:
         raise app.UsageError(f"unexpected arguments: {argv[1:]}")
     logging.set_verbosity(logging.ERROR)  # keep JAX and Orbax notes out of the report
-    from lcpr_jax.errors import LcprError
+    from lcpr_jax.errors import LcprError, writable_dir
     from lcpr_jax.evaluation.plan import (
         EVALUATION_MODEL_KEYS,
         model_keys_given,
@@ -88,6 +88,9 @@ def main(argv):
         config = resolve_config(
             _CONFIG.value, Path(_WORKDIR.value), file_given, overrides_given(args), model_keys
         )
+        if multihost.is_main():  # the process that writes the results, before evaluating
+            out = Path(_OUT.value) if _OUT.value else Path(_WORKDIR.value) / "eval"
+            writable_dir(out, "--out" if _OUT.value else "results folder", create=False)
         results = evaluate(
             config,
             _WORKDIR.value,

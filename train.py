@@ -26,11 +26,12 @@ def main(argv):
         raise app.UsageError(f"unexpected arguments: {argv[1:]}")
     if not flags.FLAGS["verbosity"].present:
         logging.set_verbosity(logging.WARNING)  # Orbax logs every save at INFO
-    from lcpr_jax.errors import LcprError
+    from lcpr_jax.errors import LcprError, writable_dir
     from lcpr_jax.train.loop import train_and_evaluate
 
     try:
         _INIT_PROCESSES()
+        writable_dir(_WORKDIR.value, "--workdir")  # before any data is generated or cached
         result = train_and_evaluate(_CONFIG.value, _WORKDIR.value)
     except LcprError as err:
         print(f"error: {err}", file=sys.stderr)

@@ -35,6 +35,11 @@ from lcpr_jax.errors import DataError
 
 REQUIRED = ("timestamp", "x", "y", "z", "scan")
 QUATERNION = ("qx", "qy", "qz", "qw")
+# How the messages name a row's file of each column, with an example of a field.
+_FILE_COLUMNS = {
+    "scan": ("a scan file", "scans/000000.bin"),
+    "image": ("an image file", "images/000000.png"),
+}
 
 
 def read_generic_sequence(
@@ -72,7 +77,7 @@ def read_generic_sequence(
     col = {name: header.index(name) for name in header}
     with_images = read_images and "image" in col
     has_quat = all(q in col for q in QUATERNION)
-    times, positions, quats, scans, images = [], [], [], [], []
+    times, positions, quats, scans, images, lines = [], [], [], [], [], []
     for number, row in enumerate(rows[1:], start=2):
         if not any(v.strip() for v in row):
             continue
@@ -93,19 +98,19 @@ def read_generic_sequence(
         check_finite(positions[-1], source, "position", number)
         if has_quat:
             check_finite(quats[-1], source, "quaternion", number)
-        scans.append(seq_dir / row[col["scan"]].strip())
-        images.append(seq_dir / row[col["image"]].strip() if with_images else None)
+        scans.append(_listed_file(row[col["scan"]], "scan", seq_dir, poses_file, number))
+        images.append(
+            _listed_file(row[col["image"]], "image", seq_dir, poses_file, number)
+            if with_images
+            else None
+        )
+        lines.append(number)
     if not scans:
         raise DataError(f"poses {poses_file}: no frame rows, expected one a frame")
-    for scan in scans:
-        if not scan.is_file():
-            raise DataError(
-                f"scan {scan}: file not found, but {poses_file} has a pose for it "
-                "(expected one scan a pose)"
-            )
-    for image in images if with_images else ():
-        if not image.is_file():
-            raise DataError(f"image {image}: file not found, expected the image {poses_file} names")
+    for scan, number in zip(scans, lines, strict=True):
+        _check_file(scan, "scan", poses_file, number)
+    for image, number in zip(images, lines, strict=True) if with_images else ():
+        _check_file(image, "image", poses_file, number)
     scan_dir = seq_dir / "scans"
     if scan_dir.is_dir():
         listed = {s.resolve() for s in scans}
@@ -128,3 +133,29 @@ def read_generic_sequence(
     ]
     extra = {"quaternions": np.array(quats, np.float64)} if has_quat else {}
     return Sequence(sequence, seq_dir, "generic", frames, read_scan, extra)
+
+
+def _listed_file(field: str, kind: str, seq_dir: Path, poses_file: Path, number: int) -> Path:
+    """The file a row's `kind` column ("scan" or "image") names, relative to `seq_dir`;
+    DataError naming the line when the field is empty (it would name the folder itself)."""
+    name = field.strip()
+    if not name:
+        what, example = _FILE_COLUMNS[kind]
+        raise DataError(
+            f"poses {poses_file}: line {number} has an empty {kind} field, expected {what} "
+            f"relative to {seq_dir} (e.g. {example})"
+        )
+    return seq_dir / name
+
+
+def _check_file(path: Path, kind: str, poses_file: Path, number: int) -> None:
+    """DataError when the `kind` file that line `number` of `poses_file` names is missing or
+    a folder."""
+    if path.is_dir():
+        raise DataError(
+            f"{kind} {path}: is a folder, expected {_FILE_COLUMNS[kind][0]} "
+            f"(line {number} of {poses_file})"
+        )
+    if not path.is_file():
+        hint = "has a pose for it (expected one scan a pose)" if kind == "scan" else "names it"
+        raise DataError(f"{kind} {path}: file not found, but line {number} of {poses_file} {hint}")

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from lcpr_jax.data.cache import SequenceCache
 from lcpr_jax.data.kitti import sequence_dir
-from lcpr_jax.data.prepare import prepare_sequence
+from lcpr_jax.data.prepare import check_settings, prepare_sequence
 from lcpr_jax.data.range_cache import ensure_range_images, range_image_params
 from lcpr_jax.data.readers import read_configured_sequence
 from lcpr_jax.errors import ConfigError
@@ -109,6 +109,14 @@ def ensure_caches(data_config, sequences, progress: bool = True) -> list[Sequenc
     sequences = [str(s) for s in sequences]
     range_params = range_image_params(data_config)  # also checks the settings before any work
     if data_config.format == "synthetic":
+        # Sizes first: a world generated for minutes, then refused, is time lost (a LiDAR-only
+        # reader's image_size is checked when its sequences turn out to have no image).
+        check_settings(
+            tuple(data_config.image_size),
+            int(data_config.num_points),
+            float(data_config.max_range),
+            int(data_config.get("seed", 0)),
+        )
         ensure_synthetic(data_config, sequences, progress)
     caches = []
     for name in sequences:

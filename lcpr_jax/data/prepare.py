@@ -19,6 +19,8 @@ import contextlib
 import fcntl
 import hashlib
 import json
+import math
+import numbers
 import os
 import sys
 import time
@@ -36,7 +38,7 @@ from lcpr_jax.data.images import image_size as read_image_size
 from lcpr_jax.data.images import read_image
 from lcpr_jax.data.npy import open_npy
 from lcpr_jax.data.preprocess import resample_points, resize_image
-from lcpr_jax.errors import DataError, LcprError
+from lcpr_jax.errors import ConfigError, DataError, LcprError, writable_dir
 
 PROGRESS = "progress.json"
 FLUSH_EVERY = 32  # frames between progress records (a hard kill loses at most these)
@@ -157,6 +159,78 @@ def _in_order(load, indices, workers: int):
         pool.shutdown(wait=True, cancel_futures=True)
 
 
+def _is_integer(value) -> bool:
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _shown(value) -> str:
+    """A size as a message shows it: (96, 320) for a pair, else its repr."""
+    if isinstance(value, (list, tuple, np.ndarray)):
+        parts = [repr(v) if isinstance(v, str) else str(v) for v in value]
+        return "(" + ", ".join(parts) + ("," if len(parts) == 1 else "") + ")"
+    return repr(value)
+
+
+def _is_pair(value) -> bool:
+    """Two integers >= 1 (an image's or a range image's height and width)."""
+    return (
+        isinstance(value, (list, tuple, np.ndarray))
+        and len(value) == 2
+        and all(_is_integer(v) and v >= 1 for v in value)
+    )
+
+
+def check_settings(
+    image_size=(96, 320),
+    num_points=8192,
+    max_range=0.0,
+    seed=0,
+    *,
+    range_image=None,
+    verify_voxel=0.0,
+) -> None:
+    """ConfigError naming the first cache setting out of range, by its data config key and
+    its `prepare` option: image_size two integers >= 1 (None: LiDAR-only, not checked),
+    num_points an integer >= 1, max_range a finite number >= 0, seed an integer >= 0; and
+    the command line's range_image (None: none) two integers >= 1 and verify_voxel a finite
+    number >= 0. prepare_sequence calls it before it makes any folder or file, so no path
+    (the command line, training, evaluation) writes a cache of nonsense sizes."""
+    if image_size is not None and not _is_pair(image_size):
+        raise ConfigError(
+            f"data.image_size (--image-size) = {_shown(image_size)}: expected two integers "
+            ">= 1 (the height and width in pixels the camera images are resized to)"
+        )
+    if not (_is_integer(num_points) and num_points >= 1):
+        raise ConfigError(
+            f"data.num_points (--num-points) = {num_points!r}: expected an integer >= 1 "
+            "(points kept per scan)"
+        )
+    if not (_is_number(max_range) and max_range >= 0):
+        raise ConfigError(
+            f"data.max_range (--max-range) = {max_range!r}: expected a number >= 0 (metres "
+            "from the sensor beyond which points are dropped; 0 keeps all)"
+        )
+    if not (_is_integer(seed) and seed >= 0):
+        raise ConfigError(
+            f"data.seed (--seed) = {seed!r}: expected an integer >= 0 (seed of the point "
+            "resampling)"
+        )
+    if range_image is not None and not _is_pair(range_image):
+        raise ConfigError(
+            f"--range-image {_shown(range_image)}: expected two integers >= 1 (the height and "
+            "width of the range images; leave the option out for none)"
+        )
+    if not (_is_number(verify_voxel) and verify_voxel >= 0):
+        raise ConfigError(
+            f"--verify-voxel {verify_voxel!r}: expected a number >= 0 (metres; 0 leaves the "
+            "verification scans to evaluation)"
+        )
+
+
 def prepare_sequence(
     sequence: Sequence,
     cache_dir: str | os.PathLike,
@@ -178,9 +252,12 @@ def prepare_sequence(
     `workers` (threads that read and decode frames ahead of the writer).
 
     A LiDAR-only sequence (`sequence.has_images` false) ignores `image_size`: its cache
-    `<name>_<P>p` holds no images and meta.json says `"lidar_only": true`.
+    `<name>_<P>p` holds no images and meta.json says `"lidar_only": true`. A size out of
+    range (`check_settings`) is a ConfigError before anything is written.
     """
     lidar_only = not sequence.has_images
+    # Before any folder is made: a refused size leaves nothing behind.
+    check_settings(None if lidar_only else image_size, num_points, max_range, seed)
     image_size = None if lidar_only else (int(image_size[0]), int(image_size[1]))
     out = sequence_cache_dir(
         cache_dir,
@@ -410,6 +487,18 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     out = args.out or str(Path(args.root) / "cache")
     try:
+        # Before any sequence is read; made by prepare_sequence (a sequence may still be bad).
+        writable_dir(out, "--out" if args.out else "cache folder", create=False)
+        # And the settings, before the first cache is written (--range-image's IndexError
+        # came after it).
+        check_settings(
+            None if args.lidar_only else args.image_size,
+            args.num_points,
+            args.max_range,
+            args.seed,
+            range_image=args.range_image,
+            verify_voxel=args.verify_voxel,
+        )
         for name in args.sequences:
             seq = read_sequence(
                 args.format,

@@ -18,7 +18,7 @@ import sys
 
 import numpy as np
 
-from lcpr_jax.errors import LcprError
+from lcpr_jax.errors import LcprError, writable_file
 from lcpr_jax.evaluation import pose_graph, sequence, verify
 from lcpr_jax.evaluation.loop_rows import verify_options
 from lcpr_jax.evaluation.pose_graph import Loop
@@ -128,6 +128,7 @@ def main(argv=None) -> int:
     parser.add_argument("--quiet", action="store_true", help="no progress output")
     args = parser.parse_args(argv)
     try:
+        writable_file(args.out, "--out")  # before the loops are searched
         loops, _ = find_loops(args.workdir, args.sequence, args.checkpoint, not args.quiet)
         write = pose_graph.write_csv if args.format == "csv" else pose_graph.write_g2o
         path = write(loops, args.out)

@@ -3,8 +3,9 @@
 import argparse
 import json
 import sys
+from pathlib import Path
 
-from lcpr_jax.errors import CheckpointError, ConfigError, DataError
+from lcpr_jax.errors import LcprError, writable_dir
 from lcpr_jax.export.run import FORMATS, export_checkpoint
 
 
@@ -19,8 +20,11 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     formats = tuple(f for f in args.formats.split(",") if f)
     try:
+        # Before the checkpoint is restored and traced; made later (it may still be missing).
+        out = Path(args.out) if args.out else Path(args.workdir) / "export"
+        writable_dir(out, "--out" if args.out else "export folder", create=False)
         card = export_checkpoint(args.workdir, args.checkpoint, args.out, formats)
-    except (CheckpointError, ConfigError, DataError, ValueError) as err:
+    except (LcprError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 1
     print(json.dumps({"files": sorted(card["files"]), "seconds": card["seconds"]}))
