@@ -5,14 +5,12 @@ root included, so no test here depends on permission bits or chattr."""
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
 from lcpr_jax.errors import LcprError, OutputError, writable_dir, writable_file
+from tests.test_cli_errors import _run
 
 REPO = Path(__file__).resolve().parents[1]
 TINY = str(REPO / "configs" / "default.py") + ":tiny"
@@ -105,18 +103,6 @@ def test_prepare_checks_out_before_reading(tmp_path, afile, capsys):
     err = capsys.readouterr().err
     assert err == _one_error_line(err, f"--out {afile / 'cache'}", "is a file") + "\n"
     assert _listing(tmp_path) == ["afile"]
-
-
-def _run(script: str, *args: str, cwd: Path) -> subprocess.CompletedProcess:
-    env = {**os.environ, "PYTHONPATH": str(REPO), "JAX_PLATFORMS": "cpu"}
-    return subprocess.run(
-        [sys.executable, str(REPO / script), *args],
-        cwd=cwd,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
 
 
 def test_evaluate_checks_out_before_evaluating(tmp_path, afile):
