@@ -123,10 +123,14 @@ def _get_dotted(config, dotted: str):
 
 
 def _set_dotted(config, dotted: str, value) -> None:
-    """config[a][b] = value for "a.b", where the saved value's type may differ (a key a
-    release added, an old run's None)."""
+    """config[a][b] = value for "a.b", where the saved value's type may differ or the saved
+    run lack it and its section (a key or section a release added, an old run's None)."""
+    import ml_collections
+
     *parents, last = dotted.split(".")
     for key in parents:
+        if key not in config:
+            config[key] = ml_collections.ConfigDict()
         config = config[key]
     if last in config:
         del config[last]

@@ -60,6 +60,12 @@ def test_overrides_change_only_their_keys_of_the_saved_run(tmp_path):
     assert config.data.cache_dir == "/fast/cache" and config.data.root == "/data/mine"
     assert config.data.num_points == saved.data.num_points  # the network's input: as trained
     assert model_keys_given(args)[1] == ["data.num_points"]  # and said to be ignored
+    # A section the saved run lacks (added by a later release) is made for the override.
+    del saved.data["range_image"]
+    write_config(tmp_path, saved)
+    cli.data.range_image.height = 32
+    config = resolve_config(cli, tmp_path, overrides=["data.range_image.height"])
+    assert config.data.range_image.height == 32
     # A config file named on the command line supplies its whole eval section.
     whole = resolve_config(cli, tmp_path, file_given=True)
     assert whole.eval.point_draws == cli.eval.point_draws == 8
