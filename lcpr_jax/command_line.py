@@ -9,7 +9,7 @@ import sys
 
 from absl import flags
 
-from lcpr_jax.config_file import load_config
+from lcpr_jax.config_file import dotted_value, load_config, override_key
 from lcpr_jax.errors import ConfigError, LcprError
 
 
@@ -25,7 +25,7 @@ def _config_file(argv) -> str:
 def _override_naming(argv, key: str) -> str | None:
     """The `--config.a.b=v` argument whose path holds `key`, e.g. for an unknown key."""
     for arg in argv:
-        if arg.startswith("--config.") and key in arg.split("=", 1)[0].split("."):
+        if arg.startswith("--config.") and key in override_key(arg).split("."):
             return arg
     return None
 
@@ -53,12 +53,6 @@ def _fits(old, new) -> bool:
     return True
 
 
-def _leaf(config, dotted: str):
-    for key in dotted.split("."):
-        config = config[key]
-    return config
-
-
 def check_override_types(config, argv) -> None:
     """ConfigError naming the `--config.a.b=v` whose value is not of the kind the config
     file has there (config_flags checks numbers and strings, not a tuple's items)."""
@@ -70,9 +64,9 @@ def check_override_types(config, argv) -> None:
     except Exception:  # e.g. a spec config_flags resolves otherwise: nothing to compare
         return
     for arg in overrides:
-        dotted = arg[len("--config.") :].split("=", 1)[0]
+        dotted = override_key(arg)
         try:
-            old, new = _leaf(fresh, dotted), _leaf(config, dotted)
+            old, new = dotted_value(fresh, dotted), dotted_value(config, dotted)
         except (KeyError, AttributeError, TypeError):
             continue
         if not _fits(old, new):
@@ -118,7 +112,7 @@ def _key_hint(argv, arg: str, key: str) -> str:
     there when they are few, else " (a typo?)"."""
     import difflib
 
-    parts = arg[len("--config.") :].split("=", 1)[0].split(".")
+    parts = override_key(arg).split(".")
     parent = ".".join(parts[: parts.index(key)] if key in parts else parts[:-1])
     try:
         section = load_config(_config_file(argv))
@@ -172,9 +166,7 @@ def quote_sequence_names(argv: list[str]) -> list[str]:
     out, i = [], 0
     while i < len(argv):
         arg = argv[i]
-        if arg.startswith("--config.") and _is_sequence_field(
-            arg[len("--config.") :].split("=")[0]
-        ):
+        if arg.startswith("--config.") and _is_sequence_field(override_key(arg)):
             if "=" in arg:
                 key, text = arg.split("=", 1)
             elif i + 1 < len(argv):  # `--config.eval.sequences 06`

@@ -41,3 +41,16 @@ def load_config(spec: str, variant: str | None = None, root: str | os.PathLike =
     takes the one after the spec's ':' (config_flags' spelling)."""
     path, spec_variant = split_spec(spec, root)
     return load_module(path).get_config(spec_variant if variant is None else variant)
+
+
+def override_key(arg: str) -> str:
+    """ "train.max_steps" of a `--config.train.max_steps=3` argument (or of the flag alone,
+    its value the next argument)."""
+    return arg.removeprefix("--config.").split("=", 1)[0]
+
+
+def dotted_value(config, dotted: str):
+    """config["a"]["b"] for "a.b" (KeyError or AttributeError where a key is not there)."""
+    for key in dotted.split("."):
+        config = config[key]
+    return config

@@ -6,6 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from lcpr_jax.config_file import dotted_value, override_key
 from lcpr_jax.errors import ConfigError
 
 
@@ -108,18 +109,12 @@ def resolve_config(
         for dotted in overrides:
             section, _, key = dotted.partition(".")
             if section in ("eval", "data") and key and key not in TRAINED_INPUT_KEYS:
-                _set_dotted(saved, dotted, _get_dotted(cli_config, dotted))
+                _set_dotted(saved, dotted, dotted_value(cli_config, dotted))
     for key in model_keys:
         if key not in EVALUATION_MODEL_KEYS:
             raise ValueError(f"model.{key} is the trained run's: {EVALUATION_MODEL_KEYS=}")
         saved.model[key] = cli_config.model[key]
     return saved
-
-
-def _get_dotted(config, dotted: str):
-    for key in dotted.split("."):
-        config = config[key]
-    return config
 
 
 def _set_dotted(config, dotted: str, value) -> None:
@@ -139,8 +134,7 @@ def _set_dotted(config, dotted: str, value) -> None:
 
 def overrides_given(args) -> list[str]:
     """The dotted keys of the `--config.K=V` arguments among `args`."""
-    prefix = "--config."
-    return [a.removeprefix(prefix).partition("=")[0] for a in args if a.startswith(prefix)]
+    return [override_key(a) for a in args if a.startswith("--config.")]
 
 
 def model_keys_given(args) -> tuple[list[str], list[str]]:
