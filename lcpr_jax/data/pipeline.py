@@ -18,6 +18,35 @@ def cache_root(data_config) -> Path:
     return Path(data_config.cache_dir or Path(data_config.root) / "cache")
 
 
+def _marker(root: Path, sequence: str) -> dict | None:
+    """The `synthetic.json` the generator left beside `sequence`: None when there is none,
+    {} when it cannot be read (it then says nothing a town can be matched with)."""
+    marker = sequence_dir(root, sequence) / "synthetic.json"
+    if not marker.is_file():
+        return None
+    try:
+        return json.loads(marker.read_text())
+    except (OSError, json.JSONDecodeError):
+        return {}
+
+
+def _of_current_world(made: dict) -> bool:
+    """Whether a marker's town is complete and of this world version and sensor: worlds made
+    before the realistic sensors (no "sensor") or of an older world version (another town for
+    the same arguments) are made again."""
+    from lcpr_jax.data.synthetic.generator import WORLD_VERSION
+
+    complete = made.get("complete") is True
+    return complete and made.get("sensor") == "real" and made.get("world_version") == WORLD_VERSION
+
+
+def _same_town(made: dict, preset: str, seed: int, num_frames: int) -> bool:
+    """Whether a marker's town is the one these arguments make (none along a route file)."""
+    asked = (preset, seed, num_frames)
+    made_with = (made.get("preset"), made.get("seed"), made.get("num_frames"))
+    return made_with == asked and not made.get("route_file")
+
+
 def _synthetic_complete(root: Path, sequence: str, preset: str, seed: int, num_frames: int) -> bool:
     """True when a generated sequence has all its files (a generator run was not cut short)
     and, where the generator left its `synthetic.json`, was made with these arguments."""
@@ -25,21 +54,11 @@ def _synthetic_complete(root: Path, sequence: str, preset: str, seed: int, num_f
     poses = root / "poses" / f"{sequence}.txt"
     if not (poses.is_file() and (seq / "calib.txt").is_file() and (seq / "times.txt").is_file()):
         return False
-    marker = seq / "synthetic.json"
-    if marker.is_file():
-        try:
-            made = json.loads(marker.read_text())
-        except (OSError, json.JSONDecodeError):
-            return False
-        from lcpr_jax.data.synthetic.generator import WORLD_VERSION
-
-        # "sensor": worlds made before the realistic sensors (no such key) are made again,
-        # and so are those of an older world version (another town for the same arguments).
-        wanted = {"preset": preset, "seed": seed, "num_frames": num_frames, "complete": True}
-        wanted["sensor"] = "real"
-        wanted["world_version"] = WORLD_VERSION
-        if any(made.get(k) != v for k, v in wanted.items()) or made.get("route_file"):
-            return False
+    made = _marker(root, sequence)
+    if made is not None and not (
+        _of_current_world(made) and _same_town(made, preset, seed, num_frames)
+    ):
+        return False
     num_poses = sum(1 for line in poses.read_text().splitlines() if line.strip())
     return (
         num_poses == num_frames
@@ -51,23 +70,10 @@ def _synthetic_complete(root: Path, sequence: str, preset: str, seed: int, num_f
 def _another_town(root: Path, sequence: str, preset: str, seed: int, num_frames: int) -> str:
     """ "urban-loop seed 0 with 400 frames" when `sequence` is a complete town of the current
     world made with other arguments, else "" (none there, cut short, or of an older world
-    version or sensor, which are generated again)."""
-    from lcpr_jax.data.synthetic.generator import WORLD_VERSION
-
-    try:
-        made = json.loads((sequence_dir(root, sequence) / "synthetic.json").read_text())
-    except (OSError, json.JSONDecodeError):
+    version or sensor, which are generated again; the same town, incomplete on disk)."""
+    made = _marker(root, sequence)
+    if not made or not _of_current_world(made) or _same_town(made, preset, seed, num_frames):
         return ""
-    current = made.get("complete") and made.get("sensor") == "real"
-    if not current or made.get("world_version") != WORLD_VERSION:
-        return ""
-    same = (made.get("preset"), made.get("seed"), made.get("num_frames")) == (
-        preset,
-        seed,
-        num_frames,
-    )
-    if same and not made.get("route_file"):
-        return ""  # the same town, incomplete on disk: generated again
     route = f" along {made['route_file']}" if made.get("route_file") else ""
     return (
         f"{made.get('preset')} seed {made.get('seed')} with {made.get('num_frames')} frames{route}"
