@@ -31,7 +31,8 @@ def main(argv):
 
     try:
         _INIT_PROCESSES()
-        writable_dir(_WORKDIR.value, "--workdir")  # before any data is generated or cached
+        # Before any data is generated or cached; made by training once the config passes.
+        writable_dir(_WORKDIR.value, "--workdir", create=False)
         result = train_and_evaluate(_CONFIG.value, _WORKDIR.value)
     except LcprError as err:
         print(f"error: {err}", file=sys.stderr)

@@ -4,6 +4,37 @@ from __future__ import annotations
 
 import numpy as np
 
+from lcpr_jax.errors import ConfigError
+
+# data.augment_* key -> (lowest, highest, whether the highest is allowed); None: unbounded.
+# A crop or point dropout of 1 would leave an empty window or no point; a colour jitter
+# above 1 can scale brightness below zero.
+_AUGMENT_RANGES = {
+    "augment_yaw_deg": (0.0, None, True),
+    "augment_translation_m": (0.0, None, True),
+    "augment_color_jitter": (0.0, 1.0, True),
+    "augment_crop": (0.0, 1.0, False),
+    "augment_gamma": (0.0, None, True),
+    "augment_hue": (0.0, None, True),
+    "augment_blur": (0.0, None, True),
+    "augment_noise": (0.0, None, True),
+    "augment_point_dropout": (0.0, 1.0, False),
+    "augment_point_jitter": (0.0, None, True),
+}
+
+
+def check_augment_settings(data_config) -> None:
+    """ConfigError naming the first `data.augment_*` value outside its range (0 is off)."""
+    for key, (low, high, high_allowed) in _AUGMENT_RANGES.items():
+        value = float(data_config.get(key, 0.0))
+        above = high is not None and (value > high or (value == high and not high_allowed))
+        if not value >= low or above:  # `not >=` also refuses NaN
+            if high is None:
+                expected = f"{low:g} (off) or more"
+            else:
+                expected = f"a value in [{low:g}, {high:g}{']' if high_allowed else ')'}"
+            raise ConfigError(f"data.{key}={value}: expected {expected}")
+
 
 def augment_points(
     points: np.ndarray, rng: np.random.Generator, yaw_deg: float, translation_m: float

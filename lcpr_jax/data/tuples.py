@@ -21,13 +21,18 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from lcpr_jax.data.augment import augment_image, augment_points, drop_and_jitter_points
+from lcpr_jax.data.augment import (
+    augment_image,
+    augment_points,
+    check_augment_settings,
+    drop_and_jitter_points,
+)
 from lcpr_jax.data.cache import SequenceCache
 from lcpr_jax.data.mining import MinedTuples
 from lcpr_jax.data.prefetch import Prefetcher
 from lcpr_jax.data.preprocess import model_inputs
 from lcpr_jax.data.range_cache import lidar_extras, range_image_params
-from lcpr_jax.errors import DataError
+from lcpr_jax.errors import ConfigError, DataError
 
 
 @dataclass
@@ -162,6 +167,33 @@ def sequence_world_groups(names, data_config) -> list[int]:
     return out
 
 
+def check_batch_settings(data_config) -> None:
+    """ConfigError naming the value when a `data` setting `TupleBatches` reads makes no
+    sense: the radii (`d_pos` <= `d_neg`), the time exclusion, the negatives a tuple, the
+    point scale, the prefetch depth and the augmentation ranges. Needs no data, so training
+    runs it before generating any (train/preflight.py)."""
+    d_pos, d_neg = float(data_config.d_pos), float(data_config.d_neg)
+    if not d_pos > 0:
+        raise ConfigError(f"data.d_pos={d_pos}: expected a positive radius in metres")
+    if not d_neg >= d_pos:
+        raise ConfigError(
+            f"data.d_neg={d_neg}: expected at least data.d_pos={d_pos} (a negative lies "
+            "farther from the query than any positive)"
+        )
+    exclusion = float(data_config.time_exclusion_s)
+    if not exclusion >= 0:
+        raise ConfigError(f"data.time_exclusion_s={exclusion}: expected 0 (off) or more seconds")
+    negatives = data_config.num_negatives
+    if int(negatives) != negatives or int(negatives) < 1:
+        raise ConfigError(f"data.num_negatives={negatives}: expected a whole number, 1 or more")
+    scale = float(data_config.point_scale)
+    if not scale > 0:
+        raise ConfigError(f"data.point_scale={scale}: expected a positive number of metres")
+    if int(data_config.prefetch) < 0:
+        raise ConfigError(f"data.prefetch={data_config.prefetch}: expected 0 (off) or more batches")
+    check_augment_settings(data_config)
+
+
 class TupleBatches:
     """Batches of training tuples from opened caches.
 
@@ -199,6 +231,7 @@ class TupleBatches:
                 f"caches {[str(c.path) for c in caches]}: different input sizes {shapes}, "
                 "expected one image size and point count"
             )
+        check_batch_settings(data_config)
         self.caches = caches
         self.batch_size = int(batch_size)
         self.seed = int(seed)

@@ -28,8 +28,40 @@ def _branches(model_config) -> tuple[str, ...]:
     return branches
 
 
+# LCPR's width and count fields: at least 1 (a zero width fails deep inside the first
+# forward pass, in an initialiser's fan computation); depth 0 is the no-transformer ablation.
+_POSITIVE_FIELDS = (
+    "conv_channels",
+    "patch_size",
+    "token_dim",
+    "num_heads",
+    "mlp_ratio",
+    "vlad_expansion",
+    "vlad_groups",
+    "vlad_clusters",
+    "vlad_output_dim",
+)
+
+
+def _check_sizes(m) -> None:
+    for key in _POSITIVE_FIELDS:
+        if int(m[key]) < 1:
+            raise ConfigError(f"model.{key}={m[key]}: expected 1 or more")
+    if int(m.depth) < 0:
+        raise ConfigError(f"model.depth={m.depth}: expected 0 (no transformer layers) or more")
+    widths = [int(d) for d in m.point_mlp_dims] + [int(d) for s in m.stage_dims for d in s]
+    if min(widths, default=1) < 1:
+        raise ConfigError(
+            f"model.point_mlp_dims={tuple(m.point_mlp_dims)}, model.stage_dims="
+            f"{tuple(tuple(s) for s in m.stage_dims)}: expected widths of 1 or more"
+        )
+    if not 0.0 <= float(m.dropout) < 1.0:
+        raise ConfigError(f"model.dropout={m.dropout}: expected a rate in [0, 1)")
+
+
 def _build_lcpr(model_config, axis_name: str | None) -> LCPRNet:
     m = model_config
+    _check_sizes(m)
     if m.fusion_stage not in FUSION_STAGES:
         raise ConfigError(
             f"model.fusion_stage={m.fusion_stage!r}: expected one of {list(FUSION_STAGES)}"

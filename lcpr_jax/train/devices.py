@@ -125,8 +125,9 @@ class ShardMap:
         return self._step(state, batch, jax.device_put(rng, self._replicated))
 
 
-def make_driver(train_step, kind: str, batch_size: int):
-    """The driver for `train.driver` ("auto": shard_map when several devices exist).
+def driver_kind(kind: str, batch_size: int) -> str:
+    """The driver `train.driver` names ("auto": shard_map when several devices exist),
+    after checking it against the processes and devices (ConfigError naming the value).
 
     Raises ConfigError when the global `batch_size` does not divide by the device count.
     """
@@ -141,11 +142,19 @@ def make_driver(train_step, kind: str, batch_size: int):
             "(or 'auto') spans the devices of every process"
         )
     if kind == "single":
-        return SingleDevice(train_step)
+        return kind
     count = jax.local_device_count() if kind == "pmap" else jax.device_count()
     if batch_size % count:
         raise ConfigError(
             f"train.batch_size={batch_size} does not divide by the {count} devices "
             f"({kind} splits the batch evenly); choose a multiple of {count}"
         )
+    return kind
+
+
+def make_driver(train_step, kind: str, batch_size: int):
+    """The driver for `train.driver` (`driver_kind`) running `train_step`."""
+    kind = driver_kind(kind, batch_size)
+    if kind == "single":
+        return SingleDevice(train_step)
     return Pmap(train_step) if kind == "pmap" else ShardMap(train_step)

@@ -25,6 +25,7 @@ from lcpr_jax.runs.checkpoints import Checkpoints
 from lcpr_jax.runs.config_store import write_config
 from lcpr_jax.train.devices import make_driver
 from lcpr_jax.train.metrics_log import MetricsLog
+from lcpr_jax.train.preflight import check_before_data
 from lcpr_jax.train.state import create_train_state, init_variables, make_optimizer, make_schedule
 from lcpr_jax.train.steps import make_train_step
 
@@ -140,21 +141,6 @@ def _mine(model, variables, caches, batches, config, forward) -> tuple[float, di
     return seconds, {"mining_s": seconds, "mined_neg_dist": float(np.mean(gap))}
 
 
-def _check_config(config) -> None:
-    t = config.train
-    if t.batch_size < 1:
-        raise ConfigError(f"train.batch_size={t.batch_size}: expected a positive number of tuples")
-    if t.batch_size % jax.process_count():
-        raise ConfigError(
-            f"train.batch_size={t.batch_size} does not divide by {jax.process_count()} processes"
-        )
-    if t.max_steps < 0 or t.num_epochs < 0 or (t.max_steps == 0 and t.num_epochs == 0):
-        raise ConfigError(
-            f"train.max_steps={t.max_steps}, train.num_epochs={t.num_epochs}: expected a positive "
-            "max_steps or num_epochs"
-        )
-
-
 def train_and_evaluate(config, workdir: str | os.PathLike, *, train_caches=None, val_caches=None):
     """Trains `config` in `workdir`, resuming from its latest checkpoint when there is one.
 
@@ -169,11 +155,9 @@ def train_and_evaluate(config, workdir: str | os.PathLike, *, train_caches=None,
     Raises:
       ConfigError, CheckpointError, DataError, TrainingError (one sentence each).
     """
-    from lcpr_jax.data.mining import check_mining
     from lcpr_jax.data.tuples import TupleBatches
 
-    _check_config(config)
-    mining = check_mining(config.data)
+    mining = check_before_data(config)  # seconds, where generating the data takes minutes
     workdir = Path(workdir)
     t = config.train
     ckpts = Checkpoints(workdir, config)
@@ -205,8 +189,6 @@ def train_and_evaluate(config, workdir: str | os.PathLike, *, train_caches=None,
     total_steps = int(t.max_steps) or int(t.num_epochs) * steps_per_epoch
     # Hard mining: refresh every `mining_every` steps (0: each epoch); the first span random.
     mining_every = int(t.get("mining_every", 0)) or steps_per_epoch
-    if mining_every < 0:
-        raise ConfigError(f"train.mining_every={mining_every}: expected 0 (each epoch) or more")
 
     schedule = make_schedule(t, total_steps)
     model = build_model(config.model)

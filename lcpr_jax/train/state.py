@@ -22,6 +22,31 @@ class TrainState(train_state.TrainState):
     batch_stats: Any = None
 
 
+def check_optimizer_config(train_config) -> None:
+    """ConfigError naming the value when `train`'s optimiser or schedule settings are not
+    ones `make_optimizer` can run; needs no data (the total step count may still be
+    unknown: `warmup_steps` is checked against it again once the data says)."""
+    t = train_config
+    if t.optimizer not in OPTIMIZERS:
+        raise ConfigError(f"train.optimizer={t.optimizer!r}: expected one of {list(OPTIMIZERS)}")
+    if t.schedule not in SCHEDULES:
+        raise ConfigError(f"train.schedule={t.schedule!r}: expected one of {list(SCHEDULES)}")
+    lr = float(t.learning_rate)
+    if not lr > 0:  # also NaN
+        raise ConfigError(f"train.learning_rate={lr}: expected a positive learning rate")
+    wd = float(t.weight_decay)
+    if not wd >= 0:
+        raise ConfigError(f"train.weight_decay={wd}: expected 0 (off) or more")
+    momentum = float(t.momentum)
+    if t.optimizer == "sgd" and not 0 <= momentum < 1:
+        raise ConfigError(f"train.momentum={momentum}: expected a value in [0, 1) for sgd")
+    warmup = int(t.get("warmup_steps", 0))
+    if warmup < 0:
+        raise ConfigError(f"train.warmup_steps={warmup}: expected 0 or more")
+    if t.schedule == "warmup_cosine" and int(t.max_steps) > 0:
+        make_schedule(t, int(t.max_steps))  # warmup_steps against the steps asked for
+
+
 def make_schedule(train_config, total_steps: int) -> optax.Schedule:
     """Learning rate per step from `train.schedule`, `learning_rate`, `warmup_steps`."""
     lr = float(train_config.learning_rate)

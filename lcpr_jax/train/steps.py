@@ -39,6 +39,35 @@ def check_model_inputs(config, model=None) -> None:
     check_inputs(model, supplied_extras(config.data), config.model.get("name", "lcpr"))
 
 
+def check_step_config(config):
+    """The step's settings after checking them (ConfigError naming the value): the loss
+    function, `train.global_margin` and `train.branch_loss_weight`. Needs no data, so
+    training runs it before generating any (train/preflight.py)."""
+    loss_fn = get_loss(config.train.loss)
+    batch_wide = config.train.loss == "batch_hard"
+    margin = float(config.train.margin)
+    if not margin >= 0:
+        raise ConfigError(f"train.margin={margin}: expected a margin of 0 or more")
+    global_margin = float(config.train.get("global_margin", 0.0))
+    if global_margin < 0 or (global_margin and not batch_wide):
+        raise ConfigError(
+            f"train.global_margin={global_margin}: expected 0 (off) or, with "
+            "train.loss='batch_hard', a positive margin"
+        )
+    model_config = config.model
+    plain_model = build_model(model_config)  # for the checks; the step builds its own
+    check_model_inputs(config, plain_model)
+    branch_weight = float(config.train.get("branch_loss_weight", 0.0))
+    if branch_weight < 0:
+        raise ConfigError(f"train.branch_loss_weight={branch_weight}: expected 0 or more")
+    if branch_weight and not hasattr(plain_model, "descriptor_and_branches"):
+        raise ConfigError(
+            f"train.branch_loss_weight={branch_weight}: model.name={model_config.name!r} has no "
+            "per-branch descriptors to train (lcpr and late_fusion have); set it to 0"
+        )
+    return loss_fn, global_margin, branch_weight
+
+
 def make_train_step(config, schedule: optax.Schedule):
     """Returns `train_step(state, batch, rng, *, axis_name=None) -> (state, metrics)`.
 
@@ -51,28 +80,12 @@ def make_train_step(config, schedule: optax.Schedule):
     `train.branch_loss_weight` > 0, `loss` is the fused loss plus that weight times
     each branch's loss, and `loss_<branch>` reports each branch's own loss.
     """
-    loss_fn = get_loss(config.train.loss)
+    loss_fn, global_margin, branch_weight = check_step_config(config)
     # batch_hard mines negatives among all tuples of the batch: over devices, the global one.
     batch_wide = config.train.loss == "batch_hard"
     margin = float(config.train.margin)
-    global_margin = float(config.train.get("global_margin", 0.0))
-    if global_margin < 0 or (global_margin and not batch_wide):
-        raise ConfigError(
-            f"train.global_margin={global_margin}: expected 0 (off) or, with "
-            "train.loss='batch_hard', a positive margin"
-        )
     d_pos, d_neg = float(config.data.d_pos), float(config.data.d_neg)
     model_config = config.model
-    plain_model = build_model(model_config)  # for the checks; the step builds its own
-    check_model_inputs(config, plain_model)
-    branch_weight = float(config.train.get("branch_loss_weight", 0.0))
-    if branch_weight < 0:
-        raise ConfigError(f"train.branch_loss_weight={branch_weight}: expected 0 or more")
-    if branch_weight and not hasattr(plain_model, "descriptor_and_branches"):
-        raise ConfigError(
-            f"train.branch_loss_weight={branch_weight}: model.name={model_config.name!r} has no "
-            "per-branch descriptors to train (lcpr and late_fusion have); set it to 0"
-        )
 
     def train_step(state, batch, rng, *, axis_name=None):
         model = build_model(model_config, axis_name=axis_name)
