@@ -121,6 +121,8 @@ OVERRIDES = {
     "misspelt key": (["--config.train.max_stpes=3"], ["did you mean --config.train.max_steps"]),
     "misspelt section": (["--config.tran.max_steps=3"], ["'tran'", "--config.train?"]),
     "unknown variant": ([], ["nosuchvariant"]),
+    # A value out of its range: before the checkpoint is read or a frame embedded.
+    "out of range": (["--config.eval.min_gap=-5"], ["eval.min_gap=-5: expected 0 or more"]),
 }
 
 

@@ -22,6 +22,7 @@ from lcpr_jax.errors import LcprError, writable_file
 from lcpr_jax.evaluation import pose_graph, sequence, verify
 from lcpr_jax.evaluation.loop_rows import verify_options
 from lcpr_jax.evaluation.pose_graph import Loop
+from lcpr_jax.evaluation.settings import check_eval_settings
 from lcpr_jax.evaluation.verified_search import ScanIndex, verify_neighbours
 from lcpr_jax.retrieval.search import loop_top_k
 
@@ -29,8 +30,10 @@ NUM_CANDIDATES = 10
 
 
 def settings(eval_config) -> dict:
-    """Verification settings of an eval section, with the defaults for older configs."""
+    """Verification settings of an eval section, with the defaults for older configs
+    (ConfigError naming a value out of its range)."""
     e = eval_config
+    check_eval_settings(e)
     return {
         "top_k": max(int(e.get("verify_top_k", 3)), 1),
         "min_fitness": float(e.get("verify_fitness", verify.DEFAULT_FITNESS)),

@@ -17,6 +17,7 @@ from lcpr_jax.errors import DataError
 from lcpr_jax.evaluation import plots, report
 from lcpr_jax.evaluation.plan import EvalSet, eval_sets, needed_sequences, same_inputs
 from lcpr_jax.evaluation.scoring import score_sets
+from lcpr_jax.evaluation.settings import check_eval_settings
 from lcpr_jax.evaluation.whitening_choice import (
     choose_power,
     sequences_of,
@@ -305,6 +306,7 @@ def evaluate(
     e = config.eval
     protocol = protocol or e.protocol
     sets = eval_sets(config, protocol, sequences)
+    check_eval_settings(e)  # before a checkpoint is read or a frame embedded
     scan_context = e.scan_context if scan_context is None else scan_context
     tsne = e.get("tsne", False) if tsne is None else tsne
     out_dir = Path(out_dir) if out_dir else Path(workdir) / "eval"
