@@ -3,6 +3,7 @@ inference and resuming, and the fingerprint of the values a resumed run must sha
 
 from __future__ import annotations
 
+import difflib
 import json
 import os
 from pathlib import Path
@@ -12,6 +13,9 @@ import ml_collections
 from lcpr_jax.errors import CheckpointError
 
 CONFIG_FILE = "config.json"
+# The recipes of a source checkout (pip install -e), beside the package: what a saved
+# config's keys are compared with. Absent (an installed wheel), the comparison is skipped.
+_DEFAULT_RECIPE = Path(__file__).resolve().parents[2] / "configs" / "default.py"
 
 # Config values a checkpoint cannot survive a change of: they fix the shapes of the
 # parameters and optimiser state, or what the saved data iterator position means.
@@ -72,4 +76,39 @@ def read_config(workdir: str | os.PathLike) -> ml_collections.ConfigDict:
             return tuple(tuples(v) for v in value)
         return value
 
+    if isinstance(raw, dict):
+        _check_key_names(raw, path)
     return ml_collections.ConfigDict(tuples(raw))
+
+
+def _misspelt_keys(saved: dict, reference: dict, prefix: str = "") -> list[tuple[str, str]]:
+    """(saved key, reference key) pairs where `saved` has a key the reference lacks and lacks
+    a close spelling of it that the reference has: a renamed key, not one of an older or
+    newer release (those are only added or only dropped)."""
+    pairs = []
+    unknown = [k for k in saved if k not in reference]
+    lacking = [k for k in reference if k not in saved]
+    for key in unknown:
+        close = difflib.get_close_matches(key, lacking, n=1, cutoff=0.75)
+        if close:
+            pairs.append((prefix + key, prefix + close[0]))
+    for key, value in saved.items():
+        if isinstance(value, dict) and isinstance(reference.get(key), dict):
+            pairs += _misspelt_keys(value, reference[key], f"{prefix}{key}.")
+    return pairs
+
+
+def _check_key_names(saved: dict, path: Path) -> None:
+    """CheckpointError naming a key of a hand-edited `path` that the code would not find
+    (it would stop later with a traceback where the setting is read)."""
+    if not _DEFAULT_RECIPE.is_file():
+        return
+    from lcpr_jax.config_file import load_config
+
+    pairs = _misspelt_keys(saved, load_config(str(_DEFAULT_RECIPE), "").to_dict())
+    if pairs:
+        found, meant = pairs[0]
+        raise CheckpointError(
+            f"{path}: has {found} where the code reads {meant}, which it lacks (edited by "
+            f"hand?); rename it back"
+        )
