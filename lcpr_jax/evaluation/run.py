@@ -17,7 +17,7 @@ from lcpr_jax.errors import DataError
 from lcpr_jax.evaluation import plots, report
 from lcpr_jax.evaluation.plan import EvalSet, eval_sets, needed_sequences, same_inputs
 from lcpr_jax.evaluation.scoring import score_sets
-from lcpr_jax.evaluation.settings import check_eval_settings
+from lcpr_jax.evaluation.settings import check_eval_settings, check_loop_length
 from lcpr_jax.evaluation.whitening_choice import (
     choose_power,
     sequences_of,
@@ -342,6 +342,9 @@ def evaluate(
         opened = main_first("eval-caches", lambda: ensure_caches(config.data, needed))
         caches = dict(zip(needed, opened, strict=True))
     _check_lidar_only(model, caches, config.model)
+    if protocol == "loop":
+        for s in sets:
+            check_loop_length(s.name, len(caches[s.queries[0]]), e.min_gap)
     draws = point_draws(e)
     # Draws 1 .. K-1 of every sequence's points (draw 0: `caches`); network rows average them.
     extra_draws = open_draws(config.data, needed, draws)

@@ -54,3 +54,13 @@ def check_eval_settings(eval_config) -> None:
             raise ConfigError(f"eval.{key}={e[key]}: expected {low} or more ({what})")
     point_draws(e)
     whitening_powers(e)
+
+
+def check_loop_length(sequence: str, num_frames: int, min_gap: int) -> None:
+    """ConfigError when `eval.min_gap` leaves the loop protocol no query in `sequence` (a
+    frame's candidates are at least min_gap frames older): its column would be all zeros."""
+    if num_frames <= int(min_gap):
+        raise ConfigError(
+            f"eval.min_gap={min_gap}: sequence {sequence!r} has {num_frames} frames, so no "
+            f"frame has a candidate {min_gap} frames older; expected a min_gap below {num_frames}"
+        )

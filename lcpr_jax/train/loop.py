@@ -19,6 +19,7 @@ from tqdm import tqdm
 from lcpr_jax import multihost
 from lcpr_jax.data.pipeline import val_splits
 from lcpr_jax.errors import ConfigError, TrainingError
+from lcpr_jax.evaluation.settings import check_loop_length
 from lcpr_jax.models import build_model
 from lcpr_jax.models.inputs import check_lidar_only
 from lcpr_jax.runs.checkpoints import Checkpoints
@@ -174,6 +175,9 @@ def train_and_evaluate(config, workdir: str | os.PathLike, *, train_caches=None,
         if splits:
             opened = _open_caches(config.data, [s for pair in splits for s in pair])
             val_caches = [*val_caches, *zip(opened[::2], opened[1::2], strict=True)]
+    for cache in val_caches:  # a validation that can only score 0 would pick no checkpoint
+        if not isinstance(cache, tuple):
+            check_loop_length(cache.name, len(cache), config.eval.min_gap)
     batches = TupleBatches(
         train_caches,
         config.data,

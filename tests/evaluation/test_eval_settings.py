@@ -7,7 +7,7 @@ import pytest
 
 from lcpr_jax.config_file import load_config
 from lcpr_jax.errors import ConfigError
-from lcpr_jax.evaluation.settings import check_eval_settings
+from lcpr_jax.evaluation.settings import check_eval_settings, check_loop_length
 from tests.conftest import REPO_ROOT
 
 RECIPES = ["default.py", "default.py:tiny", "cross_scene.py", "kitti.py", "kitti_bev.py"]
@@ -55,3 +55,9 @@ def test_keys_an_older_run_lacks_are_skipped():
     for key in ("verify_voxel", "verify_stop_fitness", "whiten_dims", "point_draws"):
         del e[key]
     check_eval_settings(e)
+
+
+def test_a_min_gap_as_long_as_the_sequence_is_named():
+    check_loop_length("01", 120, 119)
+    with pytest.raises(ConfigError, match=r"eval.min_gap=120: sequence '01' has 120 frames"):
+        check_loop_length("01", 120, 120)
