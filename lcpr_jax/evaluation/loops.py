@@ -22,8 +22,8 @@ from lcpr_jax.errors import LcprError, writable_file
 from lcpr_jax.evaluation import pose_graph, sequence, verify
 from lcpr_jax.evaluation.loop_rows import verify_options
 from lcpr_jax.evaluation.pose_graph import Loop
-from lcpr_jax.evaluation.settings import check_eval_settings
 from lcpr_jax.evaluation.verified_search import ScanIndex, verify_neighbours
+from lcpr_jax.retrieval.eval_settings import check_eval_settings
 from lcpr_jax.retrieval.search import loop_top_k
 
 NUM_CANDIDATES = 10

@@ -17,7 +17,6 @@ from lcpr_jax.errors import DataError
 from lcpr_jax.evaluation import plots, report
 from lcpr_jax.evaluation.plan import EvalSet, eval_sets, needed_sequences, same_inputs
 from lcpr_jax.evaluation.scoring import score_sets
-from lcpr_jax.evaluation.settings import check_eval_settings, check_loop_length
 from lcpr_jax.evaluation.whitening_choice import (
     choose_power,
     sequences_of,
@@ -25,6 +24,7 @@ from lcpr_jax.evaluation.whitening_choice import (
     whitening_powers,
 )
 from lcpr_jax.retrieval import metrics
+from lcpr_jax.retrieval.eval_settings import check_eval_settings, check_loop_length
 from lcpr_jax.retrieval.whitening import WHITENED_ROW, WHITENING_FILE
 
 BRANCH_LABELS = {"image": "image branch", "points": "point branch", "fusion": "fusion branch"}
@@ -307,6 +307,7 @@ def evaluate(
     protocol = protocol or e.protocol
     sets = eval_sets(config, protocol, sequences)
     check_eval_settings(e)  # before a checkpoint is read or a frame embedded
+    whitening_powers(e)
     scan_context = e.scan_context if scan_context is None else scan_context
     tsne = e.get("tsne", False) if tsne is None else tsne
     out_dir = Path(out_dir) if out_dir else Path(workdir) / "eval"

@@ -19,9 +19,9 @@ from tqdm import tqdm
 from lcpr_jax import multihost
 from lcpr_jax.data.pipeline import val_splits
 from lcpr_jax.errors import ConfigError, TrainingError
-from lcpr_jax.evaluation.settings import check_loop_length
 from lcpr_jax.models import build_model
 from lcpr_jax.models.inputs import check_lidar_only
+from lcpr_jax.retrieval.eval_settings import check_loop_length
 from lcpr_jax.runs.checkpoints import Checkpoints
 from lcpr_jax.runs.config_store import write_config
 from lcpr_jax.train.devices import make_driver
@@ -175,9 +175,6 @@ def train_and_evaluate(config, workdir: str | os.PathLike, *, train_caches=None,
         if splits:
             opened = _open_caches(config.data, [s for pair in splits for s in pair])
             val_caches = [*val_caches, *zip(opened[::2], opened[1::2], strict=True)]
-    for cache in val_caches:  # a validation that can only score 0 would pick no checkpoint
-        if not isinstance(cache, tuple):
-            check_loop_length(cache.name, len(cache), config.eval.min_gap)
     batches = TupleBatches(
         train_caches,
         config.data,
@@ -200,6 +197,9 @@ def train_and_evaluate(config, workdir: str | os.PathLike, *, train_caches=None,
     for cache in [*train_caches, *flat_val]:  # a camera model on LiDAR-only data: one sentence
         if cache.lidar_only:
             check_lidar_only(model, cache.name, config.model.get("name", "lcpr"))
+    for cache in val_caches:  # a validation that can only score 0 would pick no checkpoint
+        if not isinstance(cache, tuple):
+            check_loop_length(cache.name, len(cache), config.eval.min_gap)
     init_key, step_key = jax.random.split(jax.random.PRNGKey(int(config.seed)))
     variables = init_variables(model, init_key, config.data.image_size, config.data.num_points)
     state = create_train_state(model, variables, make_optimizer(t, total_steps))

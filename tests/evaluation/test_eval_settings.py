@@ -7,7 +7,7 @@ import pytest
 
 from lcpr_jax.config_file import load_config
 from lcpr_jax.errors import ConfigError
-from lcpr_jax.evaluation.settings import check_eval_settings, check_loop_length
+from lcpr_jax.retrieval.eval_settings import check_eval_settings, check_loop_length
 from tests.conftest import REPO_ROOT
 
 RECIPES = ["default.py", "default.py:tiny", "cross_scene.py", "kitti.py", "kitti_bev.py"]
@@ -30,7 +30,6 @@ BAD = [
     ("sequence_length", -2, "eval.sequence_length=-2"),
     ("whiten_power", 0.5, "eval.whiten_power=0.5: expected an eigenvalue power in [-1, 0]"),
     ("whiten_dims", -3, "eval.whiten_dims=-3"),
-    ("whiten_power_choices", (0.5,), "eval.whiten_power_choices: 0.5"),
     ("point_draws", 0, "eval.point_draws"),
 ]
 

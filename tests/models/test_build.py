@@ -138,6 +138,8 @@ def test_axis_name_gives_cross_replica_batch_statistics():
         got, got_stats = jax.jit(
             jax.vmap(lambda i, p: train_forward(replicated, variables, i, p), axis_name="data")
         )(split(images), split(points))
-    np.testing.assert_allclose(got.reshape(want.shape), want, rtol=1e-5, atol=1e-5)
+    # float32 sums in another order: 1.6e-5 on an AVX-512 AMD EPYC (under 1e-5 on the
+    # machines the suite ran on before); per-replica statistics would differ by 0.5.
+    np.testing.assert_allclose(got.reshape(want.shape), want, rtol=1e-4, atol=5e-5)
     for a, b in zip(jax.tree.leaves(got_stats), jax.tree.leaves(want_stats), strict=True):
-        np.testing.assert_allclose(a[0], b, rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(a[0], b, rtol=1e-4, atol=1e-5)

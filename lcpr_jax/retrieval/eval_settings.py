@@ -1,4 +1,6 @@
-"""The eval section's numbers, checked before any checkpoint is read or frame embedded.
+"""The eval section's numbers, checked before any checkpoint is read or frame embedded
+(by evaluate.py, the loop tools, and training for its validation; the whitening powers
+to choose from are checked by `evaluation.whitening_choice.whitening_powers`).
 
 Each used to be read where it is used: a zero batch size or a negative min_gap stopped
 with a traceback in the search, a fitness above 1 or a negative radius ran to the end
@@ -9,9 +11,7 @@ from __future__ import annotations
 
 import math
 
-from lcpr_jax.errors import ConfigError
-from lcpr_jax.evaluation.point_draws import point_draws
-from lcpr_jax.evaluation.whitening_choice import whitening_powers
+from lcpr_jax.errors import ConfigError, checked_count
 
 # key -> (lowest, highest, whether the lowest is allowed, what the value is, what 0 means).
 _RANGES = {
@@ -52,8 +52,7 @@ def check_eval_settings(eval_config) -> None:
     for key, (low, what) in _COUNTS.items():
         if key in e and e[key] is not None and int(e[key]) < low:
             raise ConfigError(f"eval.{key}={e[key]}: expected {low} or more ({what})")
-    point_draws(e)
-    whitening_powers(e)
+    checked_count(e.get("point_draws", 1), "eval.point_draws")
 
 
 def check_loop_length(sequence: str, num_frames: int, min_gap: int) -> None:
