@@ -3,7 +3,6 @@ one sentence naming the key, in under a second instead of after generating the w
 
 from __future__ import annotations
 
-import subprocess
 import sys
 
 import pytest
@@ -12,6 +11,7 @@ from lcpr_jax.errors import ConfigError
 from lcpr_jax.models import build_model
 from lcpr_jax.models.input_fit import check_inputs_fit
 from lcpr_jax.train.preflight import check_before_data
+from tests.train.test_cli import _train_py
 from tests.train.tiny_data import REPO, tiny_config
 
 # (section, key, value, words the sentence must hold); each used to run into the data step,
@@ -97,19 +97,8 @@ def test_a_shape_no_rule_knows_is_one_sentence():
 def test_train_py_fails_before_generating_the_world(tmp_path):
     """The synthetic world for a fresh data root is not generated, and no workdir is left."""
     workdir, root = tmp_path / "run", tmp_path / "world"
-    proc = subprocess.run(
-        [
-            sys.executable,
-            str(REPO / "train.py"),
-            "--config=configs/default.py:tiny",
-            f"--workdir={workdir}",
-            f"--config.data.root={root}",
-            "--config.model.patch_size=5",
-        ],
-        cwd=REPO,
-        capture_output=True,
-        text=True,
-        timeout=300,
+    proc = _train_py(
+        f"--workdir={workdir}", f"--config.data.root={root}", "--config.model.patch_size=5"
     )
     assert proc.returncode == 2, proc.stderr[-2000:]
     assert "Traceback" not in proc.stderr
