@@ -332,7 +332,7 @@ def _data_config(size: str) -> ml_collections.ConfigDict:
     d.prefetch = 2
     # Reading and preparing (lcpr_jax.data.readers / prepare).
     d.seed = 0  # point resampling: frame i of a sequence uses the seed (seed, i)
-    d.max_gap_factor = 5.0  # a time gap above this many median frame periods is an error
+    d.max_gap_factor = 5.0  # a time gap above this many median frame periods is an error (0: off)
     d.allow_time_gaps = False  # ... unless this is set
     # Read no images even where the sequences have them (KITTI / NCLT without their camera
     # folders): caches, batches and the network then hold points only. A generic sequence

@@ -24,11 +24,11 @@ def _run(branches: str, loss: str = "lazy_triplet") -> dict:
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
-def _check(out: dict) -> None:
+def _check(out: dict, params_tol: float = 1e-5) -> None:
     assert out["moved"] > 1e-3  # two SGD steps changed the parameters: the comparison bites
     for kind in ("pmap", "shard_map"):
         # Cross-replica BatchNorm + averaged gradients: the global batch's step.
-        assert out[kind]["params"] < 1e-5, (kind, out)
+        assert out[kind]["params"] < params_tol, (kind, out)
         assert out[kind]["batch_stats"] < 1e-5, (kind, out)
         assert out[kind]["loss"] < 1e-5, (kind, out)
     assert "batch_size=3 does not divide by the 2 devices" in out["error"]
@@ -48,4 +48,7 @@ def test_batch_hard_mines_negatives_over_the_whole_global_batch():
 
 @pytest.mark.slow
 def test_pmap_and_shard_map_equal_single_device_full_network():
-    _check(_run("image,points,fusion"))
+    # The full network's parameters end 7.6e-5 apart on an AVX-512 AMD EPYC (float32 sums in
+    # another order, after 0.064 of movement), its statistics and loss under 1e-6: a step that
+    # averaged gradients or BatchNorm statistics wrongly would be off by the movement itself.
+    _check(_run("image,points,fusion"), params_tol=5e-4)
