@@ -79,7 +79,7 @@ def test_export_checks_out_before_the_checkpoint(tmp_path, afile, capsys):
     from lcpr_jax.export.__main__ import main
 
     # No checkpoint either: the output is checked first, before anything is restored.
-    assert main(["--workdir", str(tmp_path / "none"), "--out", str(afile / "sub")]) == 1
+    assert main(["--workdir", str(tmp_path / "none"), "--out", str(afile / "sub")]) == 2
     err = capsys.readouterr().err
     line = _one_error_line(err, f"--out {afile / 'sub'}", "is a file, expected a folder")
     assert err == line + "\n"
@@ -90,7 +90,7 @@ def test_loops_checks_out_before_searching(tmp_path, afile, capsys):
     from lcpr_jax.evaluation.loops import main
 
     argv = ["--workdir", str(tmp_path / "none"), "--sequence", "00"]
-    assert main([*argv, "--out", str(afile / "loops.g2o"), "--quiet"]) == 1
+    assert main([*argv, "--out", str(afile / "loops.g2o"), "--quiet"]) == 2
     err = capsys.readouterr().err
     assert err == _one_error_line(err, f"--out {afile / 'loops.g2o'}", str(afile)) + "\n"
 
@@ -99,7 +99,7 @@ def test_prepare_checks_out_before_reading(tmp_path, afile, capsys):
     from lcpr_jax.data.prepare import main
 
     argv = ["--format", "kitti", "--root", str(tmp_path / "no_data"), "--sequences", "00"]
-    assert main([*argv, "--out", str(afile / "cache"), "--quiet"]) == 1
+    assert main([*argv, "--out", str(afile / "cache"), "--quiet"]) == 2
     err = capsys.readouterr().err
     assert err == _one_error_line(err, f"--out {afile / 'cache'}", "is a file") + "\n"
     assert _listing(tmp_path) == ["afile"]

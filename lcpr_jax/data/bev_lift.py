@@ -252,7 +252,7 @@ def main(argv=None) -> int:
             print(f"wrote {out / 'poses.csv'}")
     except LcprError as err:
         print(f"error: {err}", file=sys.stderr)
-        return 1
+        return 2
     return 0
 
 

@@ -532,7 +532,7 @@ def main(argv=None) -> int:
             print(f"{name}: {len(cache)} frames in {cache.path}")
     except LcprError as err:
         print(f"error: {err}", file=sys.stderr)
-        return 1
+        return 2
     return 0
 
 

@@ -109,7 +109,7 @@ def main(argv=None) -> int:
         )
     except LcprError as err:
         print(f"error: {err}", file=sys.stderr)
-        return 1
+        return 2
     for name in names:
         print(f"wrote {Path(args.root) / name / 'poses.csv'}")
     return 0

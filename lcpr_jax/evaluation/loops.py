@@ -137,7 +137,7 @@ def main(argv=None) -> int:
         path = write(loops, args.out)
     except LcprError as err:
         print(f"error: {err}", file=sys.stderr)
-        return 1
+        return 2
     print(f"{args.sequence}: {len(loops)} loops written to {path}")
     return 0
 

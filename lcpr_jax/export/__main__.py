@@ -26,7 +26,7 @@ def main(argv=None) -> int:
         card = export_checkpoint(args.workdir, args.checkpoint, args.out, formats)
     except (LcprError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
-        return 1
+        return 2
     print(json.dumps({"files": sorted(card["files"]), "seconds": card["seconds"]}))
     return 0
 

@@ -68,13 +68,13 @@ def test_bad_size_of_a_data_config(kitti, tmp_path, key, value, message):
 def test_bad_size_on_the_command_line(kitti, tmp_path, capsys):
     out = tmp_path / "out"
     argv = ["--format", "kitti", "--root", str(kitti), "--sequences", "00", "--out", str(out)]
-    assert main([*argv, "--num-points", "0", "--quiet"]) == 1
+    assert main([*argv, "--num-points", "0", "--quiet"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: data.num_points (--num-points) = 0: expected an integer >= 1")
     assert "Traceback" not in err and err.count("\n") == 1
     assert not out.exists()
     for option in (["--range-image", "0", "900"], ["--verify-voxel", "-1"]):
-        assert main([*argv, *option, "--quiet"]) == 1
+        assert main([*argv, *option, "--quiet"]) == 2
         assert f"error: {option[0]} " in capsys.readouterr().err
         assert not out.exists()  # refused before the first cache is written
 
@@ -139,7 +139,7 @@ def test_generic_image_that_is_a_folder(tmp_path, capsys):
     (tmp_path / "s1" / "images" / "sub.png").mkdir()
     _blank(tmp_path / "s1", 4, "image", "images/sub.png")
     argv = ["--format", "generic", "--root", str(tmp_path), "--sequences", "s1", "--quiet"]
-    assert main(argv) == 1
+    assert main(argv) == 2
     err = capsys.readouterr().err
     assert f"sub.png: is a folder, expected an image file (line 4 of {tmp_path}" in err
     assert not (tmp_path / "cache").exists()

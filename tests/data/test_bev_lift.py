@@ -208,7 +208,7 @@ def test_command_writes_a_lidar_only_generic_sequence(tiny_town, tmp_path, capsy
         assert points.shape[1] == 3 and len(points) > 100
         np.testing.assert_array_equal(points, expected)
     # Exists: refused without --overwrite; --every 2 keeps frames 0 and 2.
-    assert bev_lift.main([*args, "--no-progress"]) == 1
+    assert bev_lift.main([*args, "--no-progress"]) == 2
     assert "already exists" in capsys.readouterr().err
     assert bev_lift.main([*args, "--no-progress", "--overwrite", "--every", "2"]) == 0
     seq = read_generic_sequence(out, "syn-00")
@@ -222,7 +222,7 @@ def test_bad_scan_names_the_file_and_keeps_what_was_written(tiny_town, tmp_path,
     bad.write_bytes(b"\0" * 10)
     out = tmp_path / "bev"
     args = ["--root", str(root), "--sequences", "00", "--out", str(out), "--no-progress"]
-    assert bev_lift.main(args) == 1
+    assert bev_lift.main(args) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith(f"error: scan {bad}: 10 bytes") and len(err.splitlines()) == 1
     assert sorted(p.name for p in (out / "00" / "scans").iterdir()) == ["000000.npy", "000001.npy"]

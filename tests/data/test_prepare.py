@@ -151,7 +151,7 @@ def test_cli(tmp_path, capsys):
     assert "02: 5 frames" in capsys.readouterr().out
     assert len(SequenceCache.open(out / "02_8x12_32p")) == 5
     os.remove(tmp_path / "sequences" / "00" / "image_2" / "000001.png")
-    assert main(argv) == 1
+    assert main(argv) == 2
     assert "000001.png: file not found" in capsys.readouterr().err
 
 

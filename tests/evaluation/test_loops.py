@@ -113,6 +113,6 @@ def test_loop_detector_add_returns_verified_loops_and_answers_late_with_sequence
 
 def test_cli_reports_a_missing_checkpoint_in_one_sentence(tmp_path, capsys):
     code = main(["--workdir", str(tmp_path / "none"), "--sequence", "02", "--out", "x.g2o"])
-    assert code == 1
+    assert code == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and err.count("\n") == 1

@@ -103,7 +103,7 @@ def test_a_file_that_is_not_an_export_is_one_sentence(tmp_path):
 
 
 def test_cli_without_a_checkpoint_says_so(tmp_path, capsys):
-    assert main(["--workdir", str(tmp_path)]) == 1
+    assert main(["--workdir", str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and "no checkpoint found" in err and "Traceback" not in err
 
