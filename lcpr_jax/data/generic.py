@@ -11,7 +11,8 @@ One folder a sequence:
                 scan       scan file, relative to <root>/<sequence>/ (e.g. scans/000000.bin)
                 image      image file, relative to <root>/<sequence>/ (e.g. images/000000.png);
                            optional: a sequence without it is LiDAR-only (no images anywhere)
-                Columns may come in any order; extra columns are ignored.
+                Columns may come in any order; extra columns are ignored, but one spelt
+                like a missing known column ("imgae") or a repeated name is refused.
     scans/      scans: .bin (float32 x, y, z, reflectance, as KITTI), .npy (float [n, >= 3],
                 x, y, z first), .pcd or .ply (read with Open3D)
     images/     images: .png or .jpg (any size; grayscale is converted to RGB)
@@ -22,6 +23,7 @@ Every scan in `scans/` must have a row and every row's files must exist.
 from __future__ import annotations
 
 import csv
+import difflib
 import io
 import os
 from pathlib import Path
@@ -35,6 +37,7 @@ from lcpr_jax.errors import DataError
 
 REQUIRED = ("timestamp", "x", "y", "z", "scan")
 QUATERNION = ("qx", "qy", "qz", "qw")
+KNOWN = (*REQUIRED, *QUATERNION, "image")
 # How the messages name a row's file of each column, with an example of a field.
 _FILE_COLUMNS = {
     "scan": ("a scan file", "scans/000000.bin"),
@@ -74,6 +77,7 @@ def read_generic_sequence(
             f"poses {poses_file}: header lacks {missing}, expected columns "
             "timestamp,x,y,z[,qx,qy,qz,qw],scan[,image]"
         )
+    _check_header(header, poses_file)
     col = {name: header.index(name) for name in header}
     with_images = read_images and "image" in col
     has_quat = all(q in col for q in QUATERNION)
@@ -133,6 +137,31 @@ def read_generic_sequence(
     ]
     extra = {"quaternions": np.array(quats, np.float64)} if has_quat else {}
     return Sequence(sequence, seq_dir, "generic", frames, read_scan, extra)
+
+
+def _check_header(header: list[str], poses_file: Path) -> None:
+    """DataError for a header whose meaning is unsure: a repeated column, a column spelt
+    like a known one the header lacks (a misspelt `image` would silently read the sequence
+    LiDAR-only, a misspelt `qw` drop the orientations), or a partial quaternion."""
+    repeated = sorted({h for h in header if header.count(h) > 1})
+    if repeated:
+        raise DataError(f"poses {poses_file}: header repeats {repeated}, expected each column once")
+    lacking = [k for k in KNOWN if k not in header]
+    for name in header:
+        if name in KNOWN:
+            continue
+        close = difflib.get_close_matches(name, lacking, n=1, cutoff=0.6)
+        if close:
+            raise DataError(
+                f"poses {poses_file}: header has column {name!r} where {close[0]!r} is "
+                "expected (misspelt?); rename it, or give an extra column another name"
+            )
+    quaternion = [q for q in QUATERNION if q in header]
+    if quaternion and len(quaternion) < len(QUATERNION):
+        raise DataError(
+            f"poses {poses_file}: header has {quaternion} but not "
+            f"{[q for q in QUATERNION if q not in header]}, expected all of qx,qy,qz,qw or none"
+        )
 
 
 def _listed_file(field: str, kind: str, seq_dir: Path, poses_file: Path, number: int) -> Path:

@@ -186,6 +186,34 @@ def test_generic_scans_and_rows_must_agree(tmp_path):
         read_generic_sequence(tmp_path, "run1")
 
 
+@pytest.mark.parametrize(
+    "old, new, words",
+    [
+        ("image", "imgae", "column 'imgae' where 'image' is expected"),  # read LiDAR-only
+        ("qw", "qww", "column 'qww' where 'qw' is expected"),  # orientations dropped
+        ("qw", "heading", "['qx', 'qy', 'qz'] but not ['qw']"),
+        ("image", "scan", "header repeats ['scan']"),
+    ],
+)
+def test_generic_header_of_unsure_meaning(tmp_path, old, new, words):
+    write_generic_sequence(tmp_path, "run1", num_frames=4)
+    path = tmp_path / "run1" / "poses.csv"
+    header, rest = path.read_text().split("\n", 1)
+    path.write_text(",".join(new if c == old else c for c in header.split(",")) + "\n" + rest)
+    with pytest.raises(DataError, match="poses .*poses.csv: header") as caught:
+        read_generic_sequence(tmp_path, "run1")
+    assert words in str(caught.value)
+
+
+def test_generic_extra_columns_are_ignored(tmp_path):
+    write_generic_sequence(tmp_path, "run1", num_frames=4)
+    path = tmp_path / "run1" / "poses.csv"
+    lines = path.read_text().splitlines()
+    path.write_text("\n".join([lines[0] + ",operator"] + [ln + ",ann" for ln in lines[1:]]))
+    seq = read_generic_sequence(tmp_path, "run1")
+    assert len(seq) == 4 and all(f.image_path.is_file() for f in seq.frames)
+
+
 def test_nclt_scan_without_image(tmp_path):
     write_nclt_session(tmp_path, num_frames=4)
     cam = tmp_path / "2012-01-15" / "lb3" / "Cam5"

@@ -175,7 +175,11 @@ def test_generic_poses_csv(tmp_path, budget):
         if seq is None:
             return
         _check_sequence(seq, len(seq))
-        assert all(f.scan_path.is_file() and f.image_path.is_file() for f in seq.frames)
+        assert all(f.scan_path.is_file() for f in seq.frames)
+        # A header whose image column became another name ("nan") lists a LiDAR-only
+        # sequence, as the format says; otherwise every listed image exists.
+        lidar_only = {f.image_path is None for f in seq.frames}
+        assert lidar_only == {True} or all(f.image_path.is_file() for f in seq.frames)
         quats = seq.extra.get("quaternions")
         assert quats is None or np.isfinite(quats).all()
 
