@@ -24,7 +24,7 @@ _RANGES = {
     "verify_min_constraint": (0.0, math.inf, True, "a constraint strength", "off"),
     "whiten_power": (-1.0, 0.0, True, "an eigenvalue power", "off; -0.5: full whitening"),
 }
-# Integer keys -> their lowest value and what 0 (or that value) means.
+# Integer keys -> (lowest value, what the count counts).
 _COUNTS = {
     "min_gap": (0, "frames between a query and its candidates"),
     "batch_size": (1, "frames a batch"),
