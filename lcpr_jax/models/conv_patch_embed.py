@@ -72,10 +72,17 @@ class ConvPatchEmbed(nn.Module):
         return Dense(self.token_dim, name="proj", **layer_init(self.init_scheme, x.shape[-1]))(x)
 
 
+def stem_feature_map(image_size) -> tuple[int, int]:
+    """(h, w) of the feature map the patches tile for an `(H, W)` image: the stride-2
+    convolution (kernel 3, padding 1) gives ceil(H / 2) x ceil(W / 2)."""
+    height, width = (int(s) for s in image_size)
+    return (height + 1) // 2, (width + 1) // 2
+
+
 def num_patches(image_size, patch_size: int) -> int:
     """Tokens ConvPatchEmbed makes from an `(H, W)` image."""
-    height, width = image_size
-    return (height // 2 // patch_size) * (width // 2 // patch_size)
+    map_h, map_w = stem_feature_map(image_size)
+    return (map_h // patch_size) * (map_w // patch_size)
 
 
-__all__ = ["ConvPatchEmbed", "num_patches"]
+__all__ = ["ConvPatchEmbed", "num_patches", "stem_feature_map"]

@@ -15,14 +15,13 @@ import jax
 import jax.numpy as jnp
 
 from lcpr_jax.errors import ConfigError
+from lcpr_jax.models.conv_patch_embed import stem_feature_map
 from lcpr_jax.models.inputs import IMAGES, POINTS, inputs_read
 
 
 def _check_patches(model_config, image_size) -> None:
-    height, width = (int(s) for s in image_size)
     patch = int(model_config.patch_size)
-    # The convolution stem halves the image (one stride-2 convolution) before the patches.
-    map_h, map_w = height // 2, width // 2
+    map_h, map_w = stem_feature_map(image_size)
     if patch < 1 or map_h < patch or map_w < patch or map_h % patch or map_w % patch:
         common = math.gcd(map_h, map_w)
         divisors = [p for p in range(1, common + 1) if common % p == 0]

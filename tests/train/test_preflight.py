@@ -80,6 +80,18 @@ def test_the_recipes_pass():
         assert check_before_data(get_config(variant)) in ("random", "hard")
 
 
+def test_an_odd_image_size_is_judged_by_the_stem_it_gets():
+    """The stride-2 stem makes ceil(H / 2): a 49x50 image gives a 25x25 map, which patches
+    of 5 tile (the network runs), and 7 does not."""
+    config = tiny_config()
+    config.data.image_size = (49, 50)
+    config.model.patch_size = 5
+    check_before_data(config)
+    config.model.patch_size = 7
+    with pytest.raises(ConfigError, match=r"does not tile the 25x25 feature map"):
+        check_before_data(config)
+
+
 def test_a_shape_no_rule_knows_is_one_sentence():
     """The traced initialisation catches what the LCPR rules do not cover (here the
     late_fusion baseline's point stages), naming the model, the data's sizes and the op."""
