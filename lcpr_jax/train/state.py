@@ -27,10 +27,6 @@ def check_optimizer_config(train_config) -> None:
     ones `make_optimizer` can run; needs no data (the total step count may still be
     unknown: `warmup_steps` is checked against it again once the data says)."""
     t = train_config
-    if t.optimizer not in OPTIMIZERS:
-        raise ConfigError(f"train.optimizer={t.optimizer!r}: expected one of {list(OPTIMIZERS)}")
-    if t.schedule not in SCHEDULES:
-        raise ConfigError(f"train.schedule={t.schedule!r}: expected one of {list(SCHEDULES)}")
     lr = float(t.learning_rate)
     if not lr > 0:  # also NaN
         raise ConfigError(f"train.learning_rate={lr}: expected a positive learning rate")
@@ -43,8 +39,9 @@ def check_optimizer_config(train_config) -> None:
     warmup = int(t.get("warmup_steps", 0))
     if warmup < 0:
         raise ConfigError(f"train.warmup_steps={warmup}: expected 0 or more")
-    if t.schedule == "warmup_cosine" and int(t.max_steps) > 0:
-        make_schedule(t, int(t.max_steps))  # warmup_steps against the steps asked for
+    # The optimiser and schedule names, and warmup_steps against max_steps when it is set
+    # (else against any count above it: the epochs' step count is not known yet).
+    make_optimizer(t, int(t.max_steps) or warmup + 1)
 
 
 def make_schedule(train_config, total_steps: int) -> optax.Schedule:
