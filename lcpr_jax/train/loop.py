@@ -22,7 +22,7 @@ from lcpr_jax.errors import ConfigError, TrainingError
 from lcpr_jax.models import build_model
 from lcpr_jax.models.inputs import check_lidar_only
 from lcpr_jax.retrieval.eval_settings import check_loop_length
-from lcpr_jax.runs.checkpoints import Checkpoints
+from lcpr_jax.runs.checkpoints import LATEST_DIR, Checkpoints
 from lcpr_jax.runs.config_store import write_config
 from lcpr_jax.train.devices import make_driver
 from lcpr_jax.train.metrics_log import MetricsLog
@@ -161,11 +161,11 @@ def train_and_evaluate(config, workdir: str | os.PathLike, *, train_caches=None,
     mining = check_before_data(config)  # seconds, where generating the data takes minutes
     workdir = Path(workdir)
     t = config.train
-    ckpts = Checkpoints(workdir, config)
-    ckpts.check_compatible()  # before data generation, so a wrong --workdir fails fast
+    ckpts = None
+    if (workdir / LATEST_DIR).is_dir():  # resuming: a wrong --workdir fails before the data
+        ckpts = Checkpoints(workdir, config)
+        ckpts.check_compatible()
     main = multihost.is_main()  # only process 0 writes config, metrics and the bar
-    if main:
-        write_config(workdir, config)
 
     if train_caches is None:
         train_caches = _open_caches(config.data, config.data.train_sequences)
@@ -200,6 +200,11 @@ def train_and_evaluate(config, workdir: str | os.PathLike, *, train_caches=None,
     for cache in val_caches:  # a validation that can only score 0 would pick no checkpoint
         if not isinstance(cache, tuple):
             check_loop_length(cache.name, len(cache), config.eval.min_gap)
+    # The workdir is written only now, so a config the data refuses leaves nothing behind.
+    if ckpts is None:
+        ckpts = Checkpoints(workdir, config)
+    if main:
+        write_config(workdir, config)
     init_key, step_key = jax.random.split(jax.random.PRNGKey(int(config.seed)))
     variables = init_variables(model, init_key, config.data.image_size, config.data.num_points)
     state = create_train_state(model, variables, make_optimizer(t, total_steps))

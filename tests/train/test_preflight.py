@@ -117,3 +117,19 @@ def test_train_py_fails_before_generating_the_world(tmp_path):
     errors = [line for line in proc.stderr.splitlines() if line.startswith("error: ")]
     assert len(errors) == 1 and "model.patch_size=5" in errors[0], proc.stderr[-2000:]
     assert not root.exists() and not workdir.exists()
+
+
+def test_a_config_the_data_refuses_leaves_no_workdir(tmp_path):
+    """eval.min_gap is judged against the validation sequence's length, so only once the data
+    is open; the run stops there, before config.json or a checkpoint folder is written."""
+    from lcpr_jax.train.loop import train_and_evaluate
+    from tests.train.tiny_data import write_tiny_cache
+
+    config = tiny_config()
+    train = write_tiny_cache(tmp_path / "cache", "00", config, seed=0)
+    val = write_tiny_cache(tmp_path / "cache", "01", config, seed=1)
+    config.eval.min_gap = len(val)
+    workdir = tmp_path / "run"
+    with pytest.raises(ConfigError, match="eval.min_gap"):
+        train_and_evaluate(config, workdir, train_caches=[train], val_caches=[val])
+    assert not workdir.exists()
