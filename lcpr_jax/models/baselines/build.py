@@ -35,10 +35,52 @@ def _frozen(value):
     return value
 
 
+# Physical quantities (metres, degrees, a camera's matrices), not sizes; a whole number
+# there may well be 0 or negative.
+_NOT_SIZES = {"point_scale", "fov_up", "fov_down", "max_range", "projection", "lidar_to_camera"}
+# Counts and indices that may be 0 (an ablation without those blocks, the first point);
+# every other whole number of model.baseline is a width, a count or a size, at least 1.
+_MAY_BE_ZERO = {"blocks_per_stage", "depth", "fps_start_index"}
+# Fields that describe one layer each, so must be as long as each other.
+_PARALLEL = ("conv_dims", "conv_kernels", "conv_strides")
+
+
+def _check_fields(name: str, given: dict) -> None:
+    """ConfigError naming the key for a size a baseline cannot be built with; without it a
+    zero width fails deep inside the first forward pass (a division by zero in an
+    initialiser's fan, or an assertion in attention)."""
+
+    def whole_numbers(value):
+        if isinstance(value, (list, tuple)):
+            return [n for v in value for n in whole_numbers(v)]
+        return [value] if isinstance(value, int) and not isinstance(value, bool) else []
+
+    for key, value in sorted(given.items()):
+        low = 0 if key in _MAY_BE_ZERO else 1
+        if isinstance(value, (list, tuple)) and not value:
+            raise ConfigError(f"model.baseline.{key}=(): {name} expects at least one entry")
+        if key not in _NOT_SIZES and min(whole_numbers(value), default=low) < low:
+            raise ConfigError(
+                f"model.baseline.{key}={_frozen(value)}: {name} expects values of {low} or more"
+            )
+        if key == "max_range" and not float(value) > 0:
+            raise ConfigError(f"model.baseline.max_range={value}: {name} expects a range above 0")
+    if "num_heads" in given and "token_dim" in given and given["token_dim"] % given["num_heads"]:
+        raise ConfigError(
+            f"model.baseline.token_dim={given['token_dim']} is not divisible by "
+            f"model.baseline.num_heads={given['num_heads']} ({name})"
+        )
+    lengths = {key: len(given[key]) for key in _PARALLEL if key in given}
+    if len(set(lengths.values())) > 1:
+        listed = ", ".join(f"model.baseline.{k} {n}" for k, n in lengths.items())
+        raise ConfigError(f"{name} takes one entry a convolution in each of: {listed}")
+
+
 def build_baseline(model_config, axis_name: str | None = None) -> nn.Module:
     """The baseline `model_config.name` names, built from `model_config.baseline`.
 
-    Raises ConfigError for an unknown name or a field the class does not have.
+    Raises ConfigError for an unknown name, a field the class does not have or a size it
+    cannot be built with.
     """
     name = model_config.get("name")
     if name not in BASELINE_CLASSES:
@@ -55,6 +97,7 @@ def build_baseline(model_config, axis_name: str | None = None) -> nn.Module:
             f"model.baseline has {unknown} which {cls.__name__} ({name}) does not take: "
             f"expected keys among {sorted(fields)}"
         )
+    _check_fields(name, given)
     turns = checked_point_turns(model_config)
     if _turns(cls):
         given["point_turns"] = turns

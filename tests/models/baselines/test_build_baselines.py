@@ -80,3 +80,38 @@ def test_batch_norm_statistics_can_cross_replicas(name):
     stats = jax.eval_shape(lambda i, p: plain.init(jax.random.key(0), i, p), *frame)
     num_bn = len(jax.tree.leaves(stats["batch_stats"])) // 2  # mean and var per layer
     assert jaxpr.count("psum") >= num_bn > 0
+
+
+# (baseline, key, value, words the sentence must hold); each was a ZeroDivisionError or an
+# AssertionError from the first forward pass, or a zero-width descriptor accepted.
+BAD_SIZES = [
+    ("netvlad", "num_clusters", 0, ["model.baseline.num_clusters=0", "1 or more"]),
+    ("netvlad", "output_dim", 0, ["model.baseline.output_dim=0"]),
+    ("pointnetvlad", "mlp_dims", (16, 0, 16, 32, 64), ["model.baseline.mlp_dims=(16, 0,"]),
+    ("overlap_transformer", "num_heads", 3, ["token_dim=32", "num_heads=3"]),
+    ("overlap_transformer", "conv_kernels", (5, 3), ["conv_kernels 2", "conv_dims 5"]),
+    ("overlap_transformer", "max_range", 0.0, ["model.baseline.max_range=0.0"]),
+    ("late_fusion", "stage_dims", ((64, 64), (0, 64)), ["model.baseline.stage_dims"]),
+    ("late_fusion", "image_stage_dims", (), ["image_stage_dims=()"]),
+    ("projection_fusion", "blocks_per_stage", -1, ["blocks_per_stage=-1", "0 or more"]),
+]
+
+
+@pytest.mark.parametrize("name, key, value, words", BAD_SIZES)
+def test_a_size_a_baseline_cannot_have_is_named(name, key, value, words):
+    config = CONFIG.get_config(f"tiny+{name}")
+    config.model.baseline[key] = value
+    with pytest.raises(ConfigError) as caught:
+        build_model(config.model)
+    assert all(w in str(caught.value) for w in words), str(caught.value)
+
+
+def test_physical_values_and_zero_counts_are_not_sizes():
+    """Whole numbers in a camera matrix and an ablation's 0 blocks are built as given."""
+    config = CONFIG.get_config("tiny+projection_fusion")
+    config.model.baseline.blocks_per_stage = 0
+    config.model.baseline.projection = (700, 0, 600, 45, 0, 700, 185, 0, 0, 0, 1, 0)
+    assert build_model(config.model).projection[1] == 0
+    config = CONFIG.get_config("tiny+overlap_transformer")
+    config.model.baseline.depth = 0
+    assert build_model(config.model).depth == 0
