@@ -16,13 +16,12 @@ import sys
 from pathlib import Path
 
 from absl import app, flags, logging
-from ml_collections import config_flags
 
 from lcpr_jax import multihost
-from lcpr_jax.command_line import parse_flags
+from lcpr_jax.command_line import define_config_file, parse_flags, refuse_arguments
 
-_CONFIG = config_flags.DEFINE_config_file(
-    "config", "configs/default.py", "Config file, optionally with :variant.", lock_config=True
+_CONFIG = define_config_file(
+    "configs/default.py", "Config file, optionally with :variant.", lock_config=True
 )
 _WORKDIR = flags.DEFINE_string("workdir", "runs/demo", "Training workdir; results go to DIR/eval.")
 _CHECKPOINT = flags.DEFINE_string(
@@ -59,8 +58,7 @@ def _normalise_argv(argv):
 
 
 def main(argv):
-    if len(argv) > 1:
-        raise app.UsageError(f"unexpected arguments: {argv[1:]}")
+    refuse_arguments(argv)
     logging.set_verbosity(logging.ERROR)  # keep JAX and Orbax notes out of the report
     from lcpr_jax.errors import LcprError, writable_dir
     from lcpr_jax.evaluation.plan import (

@@ -9,21 +9,19 @@ HOST0:PORT --num_processes N --process_id I` (under SLURM, `--multihost` alone).
 import sys
 
 from absl import app, flags, logging
-from ml_collections import config_flags
 
 from lcpr_jax import multihost
-from lcpr_jax.command_line import parse_flags
+from lcpr_jax.command_line import define_config_file, parse_flags, refuse_arguments
 
-_CONFIG = config_flags.DEFINE_config_file(
-    "config", "configs/default.py", "Config file, optionally with :variant.", lock_config=True
+_CONFIG = define_config_file(
+    "configs/default.py", "Config file, optionally with :variant.", lock_config=True
 )
 _WORKDIR = flags.DEFINE_string("workdir", "runs/demo", "Output folder; an existing run resumes.")
 _INIT_PROCESSES = multihost.define_flags()
 
 
 def main(argv):
-    if len(argv) > 1:
-        raise app.UsageError(f"unexpected arguments: {argv[1:]}")
+    refuse_arguments(argv)
     if not flags.FLAGS["verbosity"].present:
         logging.set_verbosity(logging.WARNING)  # Orbax logs every save at INFO
     from lcpr_jax.errors import LcprError, writable_dir

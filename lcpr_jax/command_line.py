@@ -181,6 +181,32 @@ def quote_sequence_names(argv: list[str]) -> list[str]:
     return out
 
 
+def refuse_arguments(argv) -> None:
+    """Exit 2 with one line when a command that takes only flags got positional arguments
+    (absl's UsageError printed the whole usage text and exited 1)."""
+    if len(argv) > 1:
+        print(f"error: unexpected arguments {argv[1:]}: every option is a --flag", file=sys.stderr)
+        sys.exit(2)
+
+
+def define_config_file(default: str, help_text: str, **kwargs):
+    """config_flags.DEFINE_config_file("config", ...), or exit 2 with one line.
+
+    Without --config on the command line config_flags loads the default file and applies
+    the --config.K=V overrides already here, at definition, so an unknown key there raised
+    a traceback before `parse_flags` could describe it."""
+    from ml_collections import config_flags
+
+    try:
+        return config_flags.DEFINE_config_file("config", default, help_text, **kwargs)
+    except Exception as err:  # the config file runs here: any error is the user's
+        argv = sys.argv[1:]
+        if not any(a == "--config" or a.startswith("--config=") for a in argv):
+            argv = [*argv, f"--config={default}"]  # the file a hint should read keys from
+        print(f"error: {describe(err, argv)}", file=sys.stderr)
+        sys.exit(2)
+
+
 def parse_flags(argv):
     """absl `flags_parser` for `app.run`: the remaining arguments, or exit 2 with one line.
 

@@ -138,6 +138,20 @@ def test_bad_override_is_one_sentence(tmp_path, good, script, case):
 
 
 @pytest.mark.parametrize("script", ["train.py", "evaluate.py"])
+def test_without_config_a_bad_key_or_argument_is_one_sentence(tmp_path, script):
+    """Without --config, config_flags applies the overrides while the flag is defined, at
+    import (a traceback before); a positional argument was absl's usage text and exit 1."""
+    workdir = tmp_path / "run"
+    result = _run(script, f"--workdir={workdir}", "--config.data.d_poss=1", cwd=REPO)
+    assert result.returncode == 2
+    _one_sentence(result, "--config.data.d_poss=1", "did you mean --config.data.d_pos?")
+    result = _run(script, f"--workdir={workdir}", "extra", cwd=REPO)
+    assert result.returncode == 2
+    _one_sentence(result, "unexpected arguments ['extra']")
+    assert not workdir.exists()
+
+
+@pytest.mark.parametrize("script", ["train.py", "evaluate.py"])
 def test_config_file_with_a_syntax_error(tmp_path, good, script):
     bad = tmp_path / "broken.py"
     bad.write_text("def get_config(:\n    pass\n")

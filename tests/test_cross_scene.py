@@ -260,6 +260,35 @@ def test_variant_config_swaps_the_model_and_its_training_recipe():
     assert ot.data.root == "/elsewhere"
 
 
+# (arguments, words of the one sentence); each was a traceback or absl's usage text
+# (exit 1), and a misspelt variant was only found after the LCPR row had trained.
+BAD_COMMANDS = {
+    "unknown key": (["--config.data.d_poss=1"], ["--config.data.d_poss=1", "--config.data.d_pos?"]),
+    "missing config": (["--config=configs/nonexist.py"], ["configs/nonexist.py", "not found"]),
+    "unknown variant": ([f"--config={CONFIG_FILE}:nosuch"], ["nosuch"]),
+    "positional": (["extra"], ["unexpected arguments ['extra']"]),
+    "unknown row": (
+        ["--runs-variants=pointnetvlad,pointnetvald"],
+        ["--runs-variants pointnetvald"],
+    ),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_COMMANDS))
+def test_a_bad_command_is_one_sentence_before_any_town(tmp_path, case):
+    args, words = BAD_COMMANDS[case]
+    root = tmp_path / "data"
+    proc = subprocess.run(
+        [sys.executable, "-m", "lcpr_jax.experiments.cross_scene", *args,
+         f"--workdir={tmp_path / 'run'}", f"--config.data.root={root}"],
+        cwd=REPO_ROOT, capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr[-3000:]
+    errors = [line for line in proc.stderr.splitlines() if line.startswith("error: ")]
+    assert len(errors) == 1 and all(w in errors[0] for w in words), proc.stderr[-3000:]
+    assert not root.exists() and not (tmp_path / "run").exists()
+
+
 @pytest.mark.slow
 def test_cross_scene_command_at_tiny_size(tmp_path):
     """Two towns a column at the tiny size, two training steps: every row on every column,
@@ -328,3 +357,66 @@ def test_pool_takes_every_town_of_every_run(tmp_path):
     assert "s0: Whitened rows: power -0.25 " in table and "s1: Whitened rows: power -0.5 " in table
     assert json.loads((out / "benchmark.json").read_text())["pooled"] == ["s0", "s1"]
     assert pool_benchmarks.main([str(tmp_path / "missing"), "--out", str(out)]) == 2
+
+
+def _benchmark_dirs(tmp_path, *names):
+    """Workdirs holding the same benchmark.json of the fake results."""
+    bench = bt.merge(_columns(), _fake_results())
+    for name in names:
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "benchmark.json").write_text(json.dumps(bench))
+    return bench
+
+
+def _broken_cell(bench):
+    del bench["methods"]["LCPR"]["same"]["towns"][1]["max_f1"]
+    return bench
+
+
+@pytest.mark.parametrize(
+    ("make", "said"),
+    [
+        (lambda bench: [], "(a JSON list, expected an object)"),
+        (lambda bench: {}, "(no 'columns' list)"),
+        (lambda bench: {**bench, "methods": []}, "(no 'methods' object)"),
+        (_broken_cell, "(methods['LCPR']['same'] town 2 (11) has no number 'max_f1')"),
+    ],
+)
+def test_pool_names_the_benchmark_file_and_what_it_lacks(tmp_path, capsys, make, said):
+    from lcpr_jax.experiments import pool_benchmarks
+
+    bench = _benchmark_dirs(tmp_path, "s0", "s1")
+    bad = tmp_path / "s1" / "benchmark.json"
+    bad.write_text(json.dumps(make(bench)))
+    out = tmp_path / "pooled"
+    assert pool_benchmarks.main([str(tmp_path / "s0"), str(tmp_path / "s1"), "--out", str(out)])
+    err = capsys.readouterr().err
+    assert err == (
+        f"error: {bad}: not a benchmark written by lcpr_jax.experiments.cross_scene {said}\n"
+    )
+    assert not out.exists()
+
+
+def test_pool_refuses_an_out_that_is_a_file_an_input_or_a_run(tmp_path, capsys):
+    from lcpr_jax.experiments import pool_benchmarks
+
+    _benchmark_dirs(tmp_path, "s0", "s1", "s2")
+    inputs = [str(tmp_path / "s0"), str(tmp_path / "s1")]
+    own = (tmp_path / "s1" / "benchmark.json").read_text()
+    a_file = tmp_path / "notes.txt"
+    a_file.write_text("mine")
+    # The input named another way (through "..") is still the input.
+    for out, said in (
+        (a_file, f"--out {a_file}: is a file, expected a folder"),
+        (tmp_path / "s0" / ".." / "s1", "is the input"),
+        (tmp_path / "s2", "holds a benchmark.json that this command did not write"),
+    ):
+        assert pool_benchmarks.main([*inputs, "--out", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith(f"error: --out {out}: ") and said in err and err.count("\n") == 1
+    assert a_file.read_text() == "mine" and (tmp_path / "s1" / "benchmark.json").read_text() == own
+    assert (tmp_path / "s2" / "benchmark.json").read_text() == own
+    # An earlier pooled benchmark is this command's own output: a rerun replaces it.
+    out = tmp_path / "pooled"
+    assert pool_benchmarks.main([*inputs, "--out", str(out)]) == 0
+    assert pool_benchmarks.main([*inputs, "--out", str(out)]) == 0

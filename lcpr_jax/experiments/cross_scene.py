@@ -37,6 +37,16 @@ def variant_config(config, config_file: str, variant: str):
     return out
 
 
+def _variant_config_named(config, config_file: str, variant: str):
+    """variant_config, with an unknown variant one sentence naming the flag."""
+    from lcpr_jax.errors import ConfigError
+
+    try:
+        return variant_config(config, config_file, variant)
+    except ValueError as err:  # get_config's "config variant ...: expected ..."
+        raise ConfigError(f"--runs-variants {variant}: {err}") from err
+
+
 def _all_sequences(config, columns) -> list[str]:
     seqs = [*config.data.train_sequences, *config.data.val_sequences]
     seqs += [s for pair in config.data.get("val_splits", ()) or () for s in pair]
@@ -119,6 +129,8 @@ def run_benchmark(
     b = config.benchmark
     columns = benchmark_table.parse_columns(b.columns)
     variants = list(b.runs_variants if runs_variants is None else runs_variants)
+    # Before any town is generated or trained, so a misspelt variant costs no run.
+    variant_configs = [_variant_config_named(config, config_file, v) for v in variants]
     phases = {}
 
     t = time.perf_counter()
@@ -136,8 +148,8 @@ def run_benchmark(
         from lcpr_jax.train.loop import train_and_evaluate
 
         train_and_evaluate(config, workdir / LCPR_DIR)
-        for variant, run_dir in zip(variants, run_dirs, strict=True):
-            train_and_evaluate(variant_config(config, config_file, variant), run_dir)
+        for variant_cfg, run_dir in zip(variant_configs, run_dirs, strict=True):
+            train_and_evaluate(variant_cfg, run_dir)
     phases["train"] = time.perf_counter() - t
 
     t = time.perf_counter()
@@ -205,10 +217,12 @@ def main() -> None:
     from absl import app, flags, logging
     from ml_collections import config_flags
 
-    config_flag = config_flags.DEFINE_config_file(
-        "config", "configs/cross_scene.py", "Benchmark config, optionally :variant.",
-        lock_config=True,
-    )  # fmt: skip
+    from lcpr_jax.command_line import define_config_file, parse_flags, refuse_arguments
+
+    sys.argv = _normalise_argv(sys.argv)  # before the config flag, which reads sys.argv
+    config_flag = define_config_file(
+        "configs/cross_scene.py", "Benchmark config, optionally :variant.", lock_config=True
+    )
     workdir = flags.DEFINE_string("workdir", "runs/cross_scene", "Output folder.")
     skip_train = flags.DEFINE_bool("skip_train", False, "Evaluate the runs already trained.")
     runs_variants = flags.DEFINE_list(
@@ -216,8 +230,7 @@ def main() -> None:
     )
 
     def _main(argv):
-        if len(argv) > 1:
-            raise app.UsageError(f"unexpected arguments: {argv[1:]}")
+        refuse_arguments(argv)
         logging.set_verbosity(logging.ERROR)
         from lcpr_jax.errors import LcprError
 
@@ -233,8 +246,7 @@ def main() -> None:
         print(bench["table"])
         print(f"wrote {Path(workdir.value) / 'benchmark.md'} and benchmark.json")
 
-    sys.argv = _normalise_argv(sys.argv)
-    app.run(_main)
+    app.run(_main, flags_parser=parse_flags)  # a bad --config: one sentence, exit 2
 
 
 if __name__ == "__main__":
