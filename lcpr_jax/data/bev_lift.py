@@ -57,11 +57,13 @@ anything lifted here.)
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import io
 import os
 import shutil
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -69,7 +71,7 @@ from scipy.spatial.transform import Rotation
 from tqdm import tqdm
 
 from lcpr_jax.data.readers import read_sequence
-from lcpr_jax.errors import ConfigError, DataError, LcprError
+from lcpr_jax.errors import ConfigError, DataError, LcprError, OutputError, writable_dir
 
 CELL = 0.4  # metres: pixel size, and the voxels' x, y edge
 CENTRE = 75  # pixel index of 0 m
@@ -171,30 +173,44 @@ def convert_sequence(
     """Writes `out_root/<name or sequence>/` (a LiDAR-only generic sequence: poses.csv and
     scans/*.npy) from the KITTI-layout `root/sequences/<sequence>`; returns that folder.
 
-    DataError naming the file for a sequence or scan the reader rejects, or a scan whose
-    image is empty; the scans written before it stay, and poses.csv is written only once
-    every frame is (so a sequence cut short is not a readable sequence)."""
+    The sequence is built in a hidden folder (in the old one with `overwrite`, else beside
+    it) and moved into place once every frame is written: DataError naming the file for a
+    sequence or scan the reader rejects, or a scan whose image is empty, leaves no new
+    folder and (with `overwrite`) the old poses.csv and scans/ as they were."""
     _recipe(recipe)
     if every < 1:
         raise ConfigError(f"--every {every}: expected a whole number of frames >= 1")
     seq = read_sequence("kitti", root, sequence, read_images=False)
     out = Path(out_root) / (name or sequence)
-    if out.exists():
+    if os.path.lexists(out):
+        if not out.is_dir():
+            raise ConfigError(f"output {out}: exists and is not a folder; remove it")
         if not overwrite:
             raise ConfigError(
                 f"output {out}: already exists; remove it or pass --overwrite to replace "
                 "its poses.csv and scans/"
             )
-        (out / "poses.csv").unlink(missing_ok=True)
-        shutil.rmtree(out / "scans", ignore_errors=True)
-    (out / "scans").mkdir(parents=True, exist_ok=True)
+    # Built in the folder it replaces, or beside the one it makes: the moves are renames
+    # on one disk (also where `out` is a link to another).
+    home = writable_dir(out, "output") if out.exists() else writable_dir(out_root, "--out")
+    partial = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=home))
+    try:
+        _write_sequence(seq, partial, recipe, every, progress, f"{sequence} -> {out.name}")
+        _move_into_place(partial, out)
+    finally:
+        shutil.rmtree(partial, ignore_errors=True)
+    return out
+
+
+def _write_sequence(seq, out: Path, recipe: str, every: int, progress: bool, desc: str) -> None:
+    """Writes `out/scans/*.npy` and then `out/poses.csv`: every `every`-th frame of `seq`."""
+    (out / "scans").mkdir()
     poses = seq.extra["lidar_poses"]
     lines = io.StringIO()
     writer = csv.writer(lines, lineterminator="\n")
     writer.writerow(["timestamp", "x", "y", "z", "qx", "qy", "qz", "qw", "scan"])
     frames = seq.frames[::every]
-    bar = tqdm(frames, desc=f"{sequence} -> {out.name}", unit="frame", disable=not progress)
-    for frame in bar:
+    for frame in tqdm(frames, desc=desc, unit="frame", disable=not progress):
         image = bev_occupancy(seq.read_scan(frame.scan_path), recipe)
         points = lift(image)
         if len(points) == 0:
@@ -207,10 +223,34 @@ def convert_sequence(
         pose = poses[frame.index]
         values = (*pose[:3, 3], *_quaternion(pose[:3, :3]))
         writer.writerow([f"{frame.timestamp:.6f}", *(f"{v:.6f}" for v in values), scan])
-    tmp = out / "poses.csv.tmp"
-    tmp.write_text(lines.getvalue())
-    os.replace(tmp, out / "poses.csv")
-    return out
+    (out / "poses.csv").write_text(lines.getvalue())
+
+
+def _move_into_place(built: Path, out: Path) -> None:
+    """Moves the complete sequence `built` to `out`; where `out` exists (--overwrite), only
+    its poses.csv and scans/ are replaced, by renames (its other files stay), the old ones
+    moved into `built` (deleted by the caller). A rename that fails puts back what had
+    moved and is an OutputError naming `out`."""
+    moved = []  # (from, to), in order
+    try:
+        if not os.path.lexists(out):
+            os.rename(built, out)
+            return
+        (built / "old").mkdir()
+        for entry in ("poses.csv", "scans"):  # poses.csv first: never beside other scans
+            if os.path.lexists(out / entry):
+                os.rename(out / entry, built / "old" / entry)
+                moved.append((out / entry, built / "old" / entry))
+        for entry in ("scans", "poses.csv"):
+            os.rename(built / entry, out / entry)
+            moved.append((built / entry, out / entry))
+    except OSError as err:
+        for source, target in reversed(moved):
+            with contextlib.suppress(OSError):
+                os.rename(target, source)
+        raise OutputError(
+            f"output {out}: cannot replace its files ({err.strerror or err})"
+        ) from None
 
 
 def main(argv=None) -> int:

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lcpr_jax.errors import DataError
+from lcpr_jax.errors import ConfigError, DataError
 
 # Beyond this a coordinate is a damaged file, not a place: squared distances of such
 # values overflow, and every comparison in tuple mining and the loop ground truth fails.
@@ -170,11 +170,32 @@ def nearest_indices(query_times: np.ndarray, ref_times: np.ndarray) -> np.ndarra
     return np.where(pick_left, left, right)
 
 
+def check_max_gap_factor(
+    value: float, name: str = "data.max_gap_factor (prepare's --max-gap-factor)"
+) -> float:
+    """`value` as a float when it is 0 (no gap check, as configs/default.py documents) or
+    more, else ConfigError naming `name`: a negative factor would turn the check off
+    unnoticed, and NaN makes no gap too long."""
+    try:
+        factor = float(value)
+    except (TypeError, ValueError):
+        factor = float("nan")
+    if not factor >= 0:
+        shown = f"{value:g}" if isinstance(value, (int, float)) else repr(value)
+        raise ConfigError(
+            f"{name} {shown}: expected a number of median frame periods > 0 (0 turns the "
+            "gap check off)"
+        )
+    return factor
+
+
 def check_timestamps(
     times: np.ndarray, source: str | os.PathLike, max_gap_factor: float, allow_gaps: bool
 ) -> None:
     """DataError when times go backwards, or (unless `allow_gaps`) when two consecutive
-    frames are more than `max_gap_factor` median periods apart."""
+    frames are more than `max_gap_factor` median periods apart (0: no such check; negative
+    or NaN: ConfigError)."""
+    max_gap_factor = check_max_gap_factor(max_gap_factor)
     times = np.asarray(times, np.float64)
     if len(times) < 2:
         return
@@ -195,5 +216,6 @@ def check_timestamps(
         raise DataError(
             f"timestamps {source}: a gap of {steps[i]:.3f} s between frames {i} and {i + 1} "
             f"({len(gaps)} such gaps), expected at most {max_gap_factor:g} x the median period "
-            f"{period:.3f} s (set data.allow_time_gaps to accept gaps)"
+            f"{period:.3f} s (to accept gaps: data.allow_time_gaps, or prepare's "
+            "--allow-time-gaps)"
         )

@@ -37,6 +37,7 @@ from lcpr_jax.data.frames import Sequence
 from lcpr_jax.data.images import image_size as read_image_size
 from lcpr_jax.data.images import read_image
 from lcpr_jax.data.npy import open_npy
+from lcpr_jax.data.poses import check_max_gap_factor
 from lcpr_jax.data.preprocess import resample_points, resize_image
 from lcpr_jax.errors import ConfigError, DataError, LcprError, writable_dir
 
@@ -491,6 +492,7 @@ def main(argv=None) -> int:
         writable_dir(out, "--out" if args.out else "cache folder", create=False)
         # And the settings, before the first cache is written (--range-image's IndexError
         # came after it).
+        check_max_gap_factor(args.max_gap_factor, "--max-gap-factor")
         check_settings(
             None if args.lidar_only else args.image_size,
             args.num_points,

@@ -15,7 +15,7 @@ from lcpr_jax.data.nclt import read_nclt_sequence
 from lcpr_jax.data.prepare import PROGRESS, prepare_sequence
 from lcpr_jax.data.readers import read_sequence
 from lcpr_jax.data.scans import read_nclt_bin, read_npy, read_scan
-from lcpr_jax.errors import DataError
+from lcpr_jax.errors import ConfigError, DataError
 from tests.data.fixtures import write_generic_sequence, write_kitti_sequence, write_nclt_session
 
 N = 10
@@ -150,6 +150,24 @@ def test_timestamp_gap(kitti):
     with pytest.raises(DataError, match=r"times.txt: a gap of 31.000 s between frames 4 and 5"):
         read_sequence("kitti", kitti, "00")
     assert len(read_sequence("kitti", kitti, "00", allow_gaps=True)) == N
+
+
+def test_timestamp_gap_message_names_both_switches(kitti):
+    times = kitti / "sequences" / "00" / "times.txt"
+    times.write_text("".join(f"{i + (100 if i >= 5 else 0):.6e}\n" for i in range(N)))
+    with pytest.raises(DataError, match=r"data\.allow_time_gaps, or prepare's --allow-time-gaps"):
+        read_sequence("kitti", kitti, "00")
+
+
+@pytest.mark.parametrize("factor", [-1.0, float("nan"), "five"])
+def test_max_gap_factor_below_zero_or_nan_is_refused(kitti, factor):
+    """0 turns the gap check off (configs/default.py); a negative factor or NaN did too,
+    unnoticed, where the default refuses the gap."""
+    times = kitti / "sequences" / "00" / "times.txt"
+    times.write_text("".join(f"{i + (100 if i >= 5 else 0):.6e}\n" for i in range(N)))
+    with pytest.raises(ConfigError, match=r"^data\.max_gap_factor .*0 turns the gap check off"):
+        read_sequence("kitti", kitti, "00", max_gap_factor=factor)
+    assert len(read_sequence("kitti", kitti, "00", max_gap_factor=0)) == N
 
 
 def test_timestamps_going_backwards(kitti):

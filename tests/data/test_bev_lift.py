@@ -215,7 +215,7 @@ def test_command_writes_a_lidar_only_generic_sequence(tiny_town, tmp_path, capsy
     assert [f.scan_path.name for f in seq.frames] == ["000000.npy", "000002.npy"]
 
 
-def test_bad_scan_names_the_file_and_keeps_what_was_written(tiny_town, tmp_path, capsys):
+def test_bad_scan_names_the_file_and_writes_no_sequence(tiny_town, tmp_path, capsys):
     root = tmp_path / "town"
     shutil.copytree(tiny_town, root)
     bad = root / "sequences" / "00" / "velodyne" / "000002.bin"
@@ -225,8 +225,32 @@ def test_bad_scan_names_the_file_and_keeps_what_was_written(tiny_town, tmp_path,
     assert bev_lift.main(args) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith(f"error: scan {bad}: 10 bytes") and len(err.splitlines()) == 1
-    assert sorted(p.name for p in (out / "00" / "scans").iterdir()) == ["000000.npy", "000001.npy"]
-    assert not (out / "00" / "poses.csv").exists()  # not a readable (truncated) sequence
+    assert list(out.iterdir()) == []  # no 00 cut short, no hidden partial folder
+
+
+def test_failed_overwrite_keeps_the_earlier_output(tmp_path, capsys):
+    """--overwrite over a good 00 whose source now has a truncated frame 5: the old
+    poses.csv and 12 scans (and the folder's other files) stay, no partial folder is left;
+    once the source is good again the overwrite replaces them."""
+    write_kitti_sequence(tmp_path / "kitti", "00", num_frames=12, num_points=3000)
+    out = tmp_path / "bev"
+    args = ["--root", str(tmp_path / "kitti"), "--sequences", "00", "--out", str(out)]
+    args += ["--no-progress", "--overwrite"]
+    assert bev_lift.main(args) == 0
+    (out / "00" / "notes.txt").write_text("mine\n")
+    before = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    bad = tmp_path / "kitti" / "sequences" / "00" / "velodyne" / "000005.bin"
+    good = bad.read_bytes()
+    bad.write_bytes(good[:1001])
+    assert bev_lift.main(args) == 2
+    assert capsys.readouterr().err.startswith(f"error: scan {bad}: 1001 bytes")
+    after = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    assert after == before and len(before) == 14
+    assert sorted(p.name for p in (out / "00").iterdir()) == ["notes.txt", "poses.csv", "scans"]
+    bad.write_bytes(good)
+    assert bev_lift.main([*args, "--every", "3"]) == 0
+    assert len(read_generic_sequence(out, "00")) == 4 and len(list(out.rglob("*.npy"))) == 4
+    assert sorted(p.name for p in (out / "00").iterdir()) == ["notes.txt", "poses.csv", "scans"]
 
 
 def test_scan_with_an_empty_image_is_refused(tmp_path):

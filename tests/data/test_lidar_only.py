@@ -258,6 +258,64 @@ def test_split_generic_exclude_within_drops_training_frames_at_validation_places
         split_generic(tmp_path, "05", 0.75, train_name="05-val")
 
 
+def test_split_generic_replaces_only_its_own_earlier_split(tmp_path, capsys):
+    """Re-running a split replaces its poses.csv; another sequence of that name is refused,
+    its poses.csv untouched."""
+    from lcpr_jax.data.split_generic import main
+
+    write_lidar_only_sequence(tmp_path, "05", num_frames=20)
+    write_lidar_only_sequence(tmp_path, "06", num_frames=10)
+    own = (tmp_path / "06" / "poses.csv").read_text()
+    args = ["--root", str(tmp_path), "--sequence", "05"]
+    assert main(args) == 0 and main([*args, "--at", "0.5"]) == 0  # same split, again
+    assert len(read_generic_sequence(tmp_path, "05-train")) == 10
+    capsys.readouterr()
+    assert main([*args, "--train-name", "06"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == (
+        f"error: --train-name 06: {tmp_path / '06'} exists and is not an earlier split of 05 "
+        "(its poses.csv does not list files in ../05/ only); choose another name or remove it"
+    )
+    assert (tmp_path / "06" / "poses.csv").read_text() == own
+    assert main(["--root", str(tmp_path), "--sequence", "06", "--train-name", "05-val"]) == 2
+    assert len(read_generic_sequence(tmp_path, "05-val")) == 10  # 05's split, not 06's
+
+
+def test_split_generic_checks_both_outputs_before_writing(tmp_path):
+    from lcpr_jax.data.split_generic import split_generic
+    from lcpr_jax.errors import OutputError
+
+    write_lidar_only_sequence(tmp_path, "05", num_frames=20)
+    (tmp_path / "afile").write_text("mine\n")
+    with pytest.raises(OutputError, match=r"^--val-name afile: .*afile exists and is not a fo"):
+        split_generic(tmp_path, "05", val_name="afile")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["05", "afile"]  # no 05-train
+    assert (tmp_path / "afile").read_text() == "mine\n"
+
+
+@pytest.mark.parametrize("name", ["../escaped", "sub/part", ".", ".."])
+def test_split_generic_names_are_plain_folder_names(tmp_path, name):
+    from lcpr_jax.data.split_generic import split_generic
+
+    write_lidar_only_sequence(tmp_path / "root", "05", num_frames=20)
+    with pytest.raises(ConfigError, match=r"--train-name .*expected a plain folder name"):
+        split_generic(tmp_path / "root", "05", train_name=name)
+    assert sorted(p.name for p in tmp_path.rglob("*") if p.is_dir()) == ["05", "root", "scans"]
+
+
+def test_split_generic_refuses_a_part_without_frames(tmp_path):
+    from lcpr_jax.data.split_generic import split_generic
+
+    write_lidar_only_sequence(tmp_path, "05", num_frames=1)
+    with pytest.raises(ConfigError, match="sequence 05: 1 frame, expected at least 2 to split"):
+        split_generic(tmp_path, "05", at=0.5)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["05"]
+    write_lidar_only_sequence(tmp_path, "06", num_frames=2)
+    assert split_generic(tmp_path, "06", at=0.9) == ("06-train", "06-val")
+    assert len(read_generic_sequence(tmp_path, "06-train")) == 1
+    assert len(read_generic_sequence(tmp_path, "06-val")) == 1
+
+
 def test_kitti_bev_unseen_val_reads_the_split_with_gaps(tmp_path):
     """`+unseen_val` changes the training sequence (and accepts its time gaps), nothing else,
     and reads the split `split_generic --exclude-within 25` writes."""

@@ -155,6 +155,22 @@ def test_cli(tmp_path, capsys):
     assert "000001.png: file not found" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("factor", ["-1", "nan"])
+def test_cli_refuses_a_negative_or_nan_max_gap_factor(tmp_path, capsys, factor):
+    write_kitti_sequence(tmp_path, "00", num_frames=4)
+    out = tmp_path / "out"
+    argv = ["--format", "kitti", "--root", str(tmp_path), "--sequences", "00", "--out", str(out)]
+    argv += ["--image-size", "8", "12", "--num-points", "32", "--quiet"]
+    assert main([*argv, "--max-gap-factor", factor]) == 2
+    err = capsys.readouterr().err
+    assert err == (
+        f"error: --max-gap-factor {factor}: expected a number of median frame periods > 0 "
+        "(0 turns the gap check off)\n"
+    )
+    assert not out.exists()
+    assert main([*argv, "--max-gap-factor", "0"]) == 0
+
+
 def test_runs_as_a_module(tmp_path):
     write_kitti_sequence(tmp_path, "00", num_frames=3)
     cmd = [sys.executable, "-W", "error::RuntimeWarning", "-m", "lcpr_jax.data.prepare"]

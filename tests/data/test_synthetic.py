@@ -247,6 +247,44 @@ def test_bad_arguments_raise_one_sentence_errors(tmp_path):
     assert (real / "000000.bin").exists()
 
 
+@pytest.mark.parametrize(
+    ("flags", "message"),
+    [
+        (["--seed", "-1"], "synthetic seed -1 (--seed): expected an integer >= 0"),
+        (["--azimuth-steps", "-1"], "synthetic azimuth_steps -1 (--azimuth-steps): expected a"),
+        (["--azimuth-steps", "0"], "synthetic azimuth_steps 0 (--azimuth-steps): expected a"),
+    ],
+)
+def test_cli_refuses_a_negative_seed_and_azimuth_steps_below_1(tmp_path, capsys, flags, message):
+    """Were a traceback from numpy's seeding and the ray set-up; 0 columns silently meant
+    the default, which --help does not say."""
+    out = tmp_path / "out"
+    args = ["--preset", "urban-loop", "--out", str(out), "--frames", "2", "--no-progress"]
+    assert cli_main([*args, *flags]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"error: {message}") and len(err.splitlines()) == 1
+    assert not out.exists()
+
+
+def test_route_file_with_a_nan_names_its_line(tmp_path, capsys):
+    """A NaN pose was dropped without a word (its frame fell out of the route)."""
+    rows = [np.c_[np.eye(3), [0.0, 0.0, 2.0 * i]].reshape(-1) for i in range(6)]
+    rows[3][3] = np.nan
+    route = tmp_path / "route.txt"
+    route.write_text("".join(" ".join(f"{v:.6e}" for v in row) + "\n" for row in rows))
+    with pytest.raises(DataError, match=r"route file .*route\.txt: line 4 has NaN or inf"):
+        read_kitti_poses(route)
+    out = tmp_path / "out"
+    args = ["--preset", "urban-loop", "--out", str(out), "--frames", "2", "--no-progress"]
+    assert cli_main([*args, "--route", str(route)]) == 2
+    err = capsys.readouterr().err
+    assert err == f"error: route file {route}: line 4 has NaN or inf in its pose, expected finite\n"
+    assert not out.exists()
+    rows[3][3] = 0.0
+    route.write_text("".join(" ".join(f"{v:.6e}" for v in row) + "\n" for row in rows))
+    assert len(read_kitti_poses(route)) == 6
+
+
 def test_cli_help_and_seasons_writes_two_sequences(tmp_path):
     out = subprocess.run(
         [sys.executable, "-m", "lcpr_jax.data.synthetic", "--help"],

@@ -184,6 +184,8 @@ def generate(
     spec = get_preset(preset)
     if int(num_frames) < 1:
         raise ConfigError(f"synthetic num_frames {num_frames}: expected at least 1")
+    if int(seed) < 0:  # numpy's generators take no negative seed
+        raise ConfigError(f"synthetic seed {seed} (--seed): expected an integer >= 0")
     if not str(sequence) or "/" in str(sequence):
         raise ConfigError(f"synthetic sequence {sequence!r}: expected a folder name such as '00'")
     sequence, seed, num_frames = str(sequence), int(seed), int(num_frames)

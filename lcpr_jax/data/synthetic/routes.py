@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lcpr_jax.data.poses import check_finite, read_text
 from lcpr_jax.data.synthetic.calib import velo_to_cam
 from lcpr_jax.errors import DataError
 
@@ -234,11 +235,9 @@ def drive(
 def read_kitti_poses(path: str | os.PathLike) -> np.ndarray:
     """Poses [N, 4, 4] from a KITTI odometry pose file (12 numbers a line, camera-0 frame)."""
     rows = []
-    try:
-        lines = open(path).read().splitlines()
-    except OSError as err:
-        raise DataError(f"route file {path}: cannot be read ({err})") from err
-    for number, line in enumerate(lines, 1):
+    # The pose files' own checks (data/poses.py, as prepare reads them): unreadable or not
+    # text, and NaN, inf or a coordinate no recording has, name the file and line.
+    for number, line in enumerate(read_text(path, "route file").splitlines(), 1):
         if not line.strip():
             continue
         try:
@@ -247,6 +246,7 @@ def read_kitti_poses(path: str | os.PathLike) -> np.ndarray:
             values = []
         if len(values) != 12:
             raise DataError(f"route file {path}, line {number}: expected 12 numbers (a 3x4 pose)")
+        check_finite(values, f"route file {path}", "pose", number)
         rows.append(values)
     if len(rows) < 2:
         raise DataError(f"route file {path}: expected at least 2 poses, found {len(rows)}")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
@@ -38,6 +39,17 @@ def dot(a, b) -> np.ndarray:
     return a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1] + a[:, 2] * b[:, 2]
 
 
+def _checked_azimuth_steps(value) -> int:
+    """`value` when it is a whole number of columns >= 1, else ConfigError: 0 is not the
+    default (None is), and a negative count fails deep in the ray set-up."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
+        raise ConfigError(
+            f"synthetic azimuth_steps {value!r} (--azimuth-steps): expected a whole number of "
+            "LiDAR columns >= 1, or none for the sensor's default (2083 real, 1024 ideal)"
+        )
+    return int(value)
+
+
 @dataclass(frozen=True)
 class LidarSpec:
     """A spinning LiDAR: `beams` rings (64, 32 or 16), `azimuth_steps` columns over 360
@@ -57,9 +69,10 @@ class LidarSpec:
         `--sensor real` (lidar.py: the HDL-64E's beams and 2083 columns, 2 % random drop)."""
         if sensor not in SENSORS:
             raise ConfigError(f"synthetic sensor {sensor!r}: expected one of {list(SENSORS)}")
+        default = 1024 if sensor == "ideal" else lidar.REAL_AZIMUTH_STEPS
+        steps = default if azimuth_steps is None else _checked_azimuth_steps(azimuth_steps)
         if sensor == "ideal":
-            return cls(beams=beams, azimuth_steps=azimuth_steps or 1024)
-        steps = azimuth_steps or lidar.REAL_AZIMUTH_STEPS
+            return cls(beams=beams, azimuth_steps=steps)
         return cls(beams=beams, azimuth_steps=steps, dropout=0.02, model="real")
 
     def directions(self) -> np.ndarray:
