@@ -7,23 +7,59 @@ import json
 import sys
 from pathlib import Path
 
-from lcpr_jax.errors import DataError
+from lcpr_jax.errors import DataError, LcprError, OutputError, writable_file
+
+# Formats matplotlib writes on its own (Agg with Pillow, its PDF, SVG and PostScript
+# backends); "pgf" needs LaTeX and "raw" / "rgba" are no image files a viewer opens.
+PLOT_FORMATS = ("png", "pdf", "svg", "svgz", "eps", "ps", "jpg", "jpeg", "tif", "tiff", "webp")
 
 
 def read_metrics(path: Path) -> list[dict]:
     """Records of metrics.jsonl; a torn last line (a run killed mid-write) is skipped."""
     records = []
-    lines = path.read_text().splitlines()
+    try:
+        lines = path.read_text().splitlines()
+    except (OSError, UnicodeDecodeError) as err:
+        raise DataError(f"{path}: unreadable ({err})") from None
     for number, line in enumerate(lines, start=1):
         if not line.strip():
             continue
         try:
-            records.append(json.loads(line))
+            record = json.loads(line)
         except json.JSONDecodeError as err:
             if number == len(lines):
                 break
             raise DataError(f"{path}: line {number} is not JSON ({err.msg})") from err
+        records.append(_checked_record(record, path, number))
     return records
+
+
+def _checked_record(record, path: Path, number: int) -> dict:
+    """`record` when it is a JSON object with a numeric "step" (what MetricsLog writes),
+    else DataError naming the file and line."""
+    if not isinstance(record, dict):
+        raise DataError(
+            f"{path}: line {number} is a JSON {type(record).__name__}, expected an object "
+            'with a "step"'
+        )
+    step = record.get("step")
+    if isinstance(step, bool) or not isinstance(step, (int, float)):
+        raise DataError(f'{path}: line {number} has no numeric "step" ({record.get("step")!r})')
+    return record
+
+
+def checked_plot_path(out: str | Path, what: str) -> Path:
+    """`out` as a Path once its extension is a format of PLOT_FORMATS and the file can be
+    written (its missing folders are made when the plot is saved), else OutputError
+    naming `what` and `out`."""
+    out = writable_file(out, what)  # first: a folder given is told as one
+    fmt = out.suffix[1:].lower()
+    if fmt not in PLOT_FORMATS:
+        given = f"extension .{fmt}" if fmt else "no extension"
+        raise OutputError(
+            f"{what} {out}: {given}, expected one of " + ", ".join(f".{f}" for f in PLOT_FORMATS)
+        )
+    return out
 
 
 def curve_series(records: list[dict]) -> dict[str, dict[str, tuple[list, list]]]:
@@ -77,6 +113,7 @@ def plot_curves(workdir: str | Path, out: str | Path | None = None) -> Path:
     path = workdir / "metrics.jsonl"
     if not path.is_file():
         raise DataError(f"{path}: not found; train a run in {workdir} first")
+    out = checked_plot_path(out or workdir / "training_curves.png", "--out" if out else "plot")
     panels = curve_series(read_metrics(path))
     titles = {
         "loss": "training loss",
@@ -98,9 +135,15 @@ def plot_curves(workdir: str | Path, out: str | Path | None = None) -> Path:
         ax.grid(alpha=0.3)
     axes[2].set_ylim(0, 1.02)
     fig.tight_layout()
-    out = Path(out) if out else workdir / "training_curves.png"
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
+    out.parent.mkdir(parents=True, exist_ok=True)  # as the evaluation plots do
+    # Saved beside and renamed: an earlier plot stays whole if saving fails.
+    partial = out.with_name(f".{out.name}.partial")
+    try:
+        fig.savefig(partial, dpi=110, format=out.suffix[1:].lower())
+        partial.replace(out)
+    finally:
+        plt.close(fig)
+        partial.unlink(missing_ok=True)  # left only when saving failed
     return out
 
 
@@ -111,11 +154,15 @@ def main(argv=None) -> int:
         "validation max F1 and Recall@1 against step) into DIR/training_curves.png.",
     )
     parser.add_argument("workdir", metavar="DIR", help="training workdir holding metrics.jsonl")
-    parser.add_argument("--out", help="PNG to write (default: DIR/training_curves.png)")
+    parser.add_argument(
+        "--out",
+        help="image to write, its folder made when missing (default: DIR/training_curves.png); "
+        "extension one of " + ", ".join(f".{f}" for f in PLOT_FORMATS),
+    )
     args = parser.parse_args(argv)
     try:
         out = plot_curves(args.workdir, args.out)
-    except DataError as err:
+    except LcprError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     print(f"wrote {out}")

@@ -54,3 +54,35 @@ def test_torn_last_line_is_skipped_but_a_bad_middle_line_is_an_error(tmp_path):
 def test_missing_metrics_names_the_file(tmp_path, capsys):
     assert main([str(tmp_path)]) == 2
     assert "metrics.jsonl" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("line", "said"),
+    [
+        ("[1, 2]", 'line 2 is a JSON list, expected an object with a "step"'),
+        ('{"loss": 0.5}', 'line 2 has no numeric "step" (None)'),
+        ('{"step": "ten", "loss": 0.5}', "line 2 has no numeric \"step\" ('ten')"),
+    ],
+)
+def test_a_record_that_is_not_a_step_names_the_file_and_line(tmp_path, capsys, line, said):
+    path = tmp_path / "metrics.jsonl"
+    # Even as the last line: it is whole JSON, not a line torn by a killed run.
+    path.write_text('{"step": 1, "loss": 0.4}\n' + line + "\n")
+    assert main([str(tmp_path)]) == 2
+    assert capsys.readouterr().err == f"error: {path}: {said}\n"
+    assert not (tmp_path / "training_curves.png").exists()
+
+
+def test_out_folder_is_made_and_a_bad_extension_names_the_supported_ones(tmp_path, capsys):
+    _write(tmp_path / "metrics.jsonl", [{"step": 1, "loss": 0.4}, {"step": 2, "loss": 0.3}])
+    nested = tmp_path / "plots" / "new" / "curves.svg"
+    assert main([str(tmp_path), "--out", str(nested)]) == 0
+    assert nested.read_text().lstrip().startswith("<?xml")
+    assert [p.name for p in nested.parent.iterdir()] == ["curves.svg"]  # no partial file left
+    for out, given in ((tmp_path / "x.xyz", "extension .xyz"), (tmp_path / "x", "no extension")):
+        assert main([str(tmp_path), "--out", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith(f"error: --out {out}: {given}, expected one of .png, .pdf, .svg")
+        assert err.count("\n") == 1 and not out.exists()
+    assert main([str(tmp_path), "--out", str(tmp_path / "plots")]) == 2
+    assert "plots: is a folder, expected a file" in capsys.readouterr().err
