@@ -9,6 +9,10 @@ in the descriptor's order until one reaches eval.verify_stop_fitness, and the be
 passing eval.verify_fitness (lowest verify.loop_distance, eval.verify_translation_weight)
 becomes an edge match -> query (what LoopDetector.add returns,
 frame by frame, on the same inputs).
+
+Every edge needs the relative pose the registration finds, so this tool always verifies:
+a run whose eval.verify_top_k is 0 (off, as in evaluate.py's rows) has its best candidate
+registered (verify_top_k 1), with a note saying so.
 """
 
 from __future__ import annotations
@@ -23,7 +27,7 @@ from lcpr_jax.evaluation import pose_graph, sequence, verify
 from lcpr_jax.evaluation.loop_rows import verify_options
 from lcpr_jax.evaluation.pose_graph import Loop
 from lcpr_jax.evaluation.verified_search import ScanIndex, verify_neighbours
-from lcpr_jax.retrieval.eval_settings import check_eval_settings
+from lcpr_jax.retrieval.eval_settings import check_eval_settings, check_loop_length
 from lcpr_jax.retrieval.search import loop_top_k
 
 NUM_CANDIDATES = 10
@@ -35,6 +39,7 @@ def settings(eval_config) -> dict:
     e = eval_config
     check_eval_settings(e)
     return {
+        # An edge needs a relative pose: verification cannot be off here (module docstring).
         "top_k": max(int(e.get("verify_top_k", 3)), 1),
         "min_fitness": float(e.get("verify_fitness", verify.DEFAULT_FITNESS)),
         "voxel": float(e.get("verify_voxel", verify.DEFAULT_VOXEL)),
@@ -102,6 +107,15 @@ def find_loops(workdir, sequence_name: str, checkpoint: str = "best", progress: 
     config, variables = load_variables(workdir, checkpoint)
     options = settings(config.eval)
     (cache,) = ensure_caches(config.data, [sequence_name], progress)
+    # Before the scans are opened and the frames embedded: evaluate.py refuses it too.
+    check_loop_length(sequence_name, len(cache), options["min_gap"])
+    if int(config.eval.get("verify_top_k", 3)) < options["top_k"]:
+        print(
+            f"note: {workdir}: eval.verify_top_k={config.eval.verify_top_k} (off) in its "
+            "config; registering each frame's best candidate all the same (a pose-graph "
+            "edge needs the relative pose)",
+            file=sys.stderr,
+        )
     scans = open_verify_scans(config.data, {sequence_name: cache}, options["voxel"], progress)
     model = build_model(config.model)
     descs = embed_sequence(model, variables, cache, config.data, config.eval.batch_size, progress)
@@ -111,7 +125,10 @@ def find_loops(workdir, sequence_name: str, checkpoint: str = "best", progress: 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m lcpr_jax.evaluation.loops",
-        description="Write every verified loop closure of a sequence as pose-graph edges.",
+        description="Write every verified loop closure of a sequence as pose-graph edges. "
+        "The run's eval settings apply (min_gap, sequence_length, verify_*); verification "
+        "is always on, since an edge needs its relative pose: a run whose eval.verify_top_k "
+        "is 0 has its best candidate registered.",
     )
     parser.add_argument("--workdir", required=True, help="training workdir (checkpoint, config)")
     parser.add_argument("--sequence", required=True, help="sequence to search, e.g. 02")

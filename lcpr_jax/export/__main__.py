@@ -19,6 +19,9 @@ def main(argv=None) -> int:
     parser.add_argument("--formats", default=",".join(FORMATS), help="comma-separated: jax,onnx")
     args = parser.parse_args(argv)
     formats = tuple(f for f in args.formats.split(",") if f)
+    from absl import logging
+
+    logging.set_verbosity(logging.ERROR)  # Orbax notes on every restore
     try:
         # Before the checkpoint is restored and traced; made later (it may still be missing).
         out = Path(args.out) if args.out else Path(args.workdir) / "export"

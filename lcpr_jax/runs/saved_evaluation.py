@@ -14,11 +14,25 @@ from lcpr_jax.errors import CheckpointError, ConfigError
 from lcpr_jax.retrieval.whitening import WHITENED_ROW
 
 
+def results_file(workdir) -> Path:
+    """Where evaluate.py records a run's results: `workdir/eval/results.json`."""
+    return Path(workdir) / "eval" / "results.json"
+
+
+def _malformed(workdir, key: str, value, expected: str) -> CheckpointError:
+    """The one sentence for a value of results.json that evaluate.py does not write."""
+    shown = repr(value) if len(repr(value)) <= 60 else repr(value)[:57] + "..."
+    return CheckpointError(
+        f'{results_file(workdir)}: "{key}" is {shown}, expected {expected}; run evaluate.py '
+        "again (it writes the file anew)"
+    )
+
+
 def saved_results(workdir) -> dict:
     """`workdir/eval/results.json`, or {} when there is none; CheckpointError when it is
     there but unreadable (read as none, a detector would take every best match for a loop,
     with no threshold)."""
-    file = Path(workdir) / "eval" / "results.json"
+    file = results_file(workdir)
     if not file.is_file():
         return {}
     try:
@@ -57,17 +71,35 @@ def saved_threshold(workdir, whitened: bool = False) -> float | None:
 
 def saved_point_draws(workdir, which: str) -> int:
     """The eval.point_draws evaluate.py used for checkpoint `which` of `workdir` (1 when
-    it evaluated another checkpoint, or none)."""
-    return int(saved_results_of(workdir, which).get("point_draws", 1))
+    it evaluated another checkpoint, or none); CheckpointError naming the file when the
+    recorded value is not a count."""
+    draws = saved_results_of(workdir, which).get("point_draws", 1)
+    if isinstance(draws, bool) or not isinstance(draws, int) or draws < 1:
+        raise _malformed(workdir, "point_draws", draws, "an integer >= 1")
+    return draws
+
+
+def saved_branch_weighting(workdir, which: str) -> str | None:
+    """The model.branch_weighting evaluate.py recorded for checkpoint `which` of `workdir`
+    (None when it recorded none); CheckpointError naming the file when it is not one the
+    model knows (checked here: the model's own check would blame config.json)."""
+    from lcpr_jax.models.lcpr import BRANCH_WEIGHTINGS
+
+    weighting = saved_results_of(workdir, which).get("branch_weighting")
+    if weighting is not None and weighting not in BRANCH_WEIGHTINGS:
+        raise _malformed(
+            workdir, "branch_weighting", weighting, f"one of {list(BRANCH_WEIGHTINGS)}"
+        )
+    return weighting
 
 
 def with_saved_branch_weighting(config, workdir, which: str):
     """`config` (a run's, changed in place and returned) with the model.branch_weighting
     evaluate.py used for checkpoint `which` of `workdir`, when it recorded one: its
-    thresholds and whitening are for that descriptor."""
-    weighting = saved_results_of(workdir, which).get("branch_weighting")
+    thresholds and whitening are for that descriptor (errors: saved_branch_weighting)."""
+    weighting = saved_branch_weighting(workdir, which)
     if weighting is not None:
-        config.model.branch_weighting = str(weighting)
+        config.model.branch_weighting = weighting
     return config
 
 
@@ -78,8 +110,9 @@ def has_saved_whitening(workdir, which: str) -> bool:
 
 def saved_whitening_file(workdir, which: str) -> Path:
     """The whitening.npz evaluate.py fitted for checkpoint `which` of `workdir`; ConfigError
-    naming the file when there is none, or when it was fitted for another checkpoint."""
-    file = Path(workdir) / "eval" / "results.json"
+    naming the file when there is none, or when it was fitted for another checkpoint, and
+    CheckpointError when results.json does not name it."""
+    file = results_file(workdir)
     results = saved_results(workdir)
     if "whitening" not in results:
         raise ConfigError(
@@ -91,7 +124,14 @@ def saved_whitening_file(workdir, which: str) -> Path:
             f"{file}: the whitening was fitted for checkpoint {results.get('checkpoint')}, "
             f"not {which}; evaluate checkpoint {which} with eval.whiten_power set"
         )
-    return Path(workdir) / "eval" / results["whitening"]["file"]
+    entry = results["whitening"]
+    name = entry.get("file") if isinstance(entry, dict) else None
+    if not isinstance(name, str) or not name:
+        raise CheckpointError(
+            f'{file}: "whitening" names no "file" (expected the name of its .npz beside '
+            "results.json); run evaluate.py again (it writes the file anew)"
+        )
+    return Path(workdir) / "eval" / name
 
 
 def saved_whitening(workdir, which: str):

@@ -116,3 +116,62 @@ def test_cli_reports_a_missing_checkpoint_in_one_sentence(tmp_path, capsys):
     assert code == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and err.count("\n") == 1
+
+
+def _kitti_run(tmp_path, num_frames: int, **eval_overrides):
+    """A tiny run (zero weights) whose eval reads a KITTI-layout sequence 00 of `num_frames`."""
+    import jax
+    import jax.numpy as jnp
+
+    from lcpr_jax.models import build_model
+    from lcpr_jax.runs.checkpoints import Checkpoints
+    from lcpr_jax.runs.config_store import write_config
+    from lcpr_jax.train.state import create_train_state, init_variables, make_optimizer
+    from tests.data.fixtures import write_kitti_sequence
+    from tests.train.tiny_data import tiny_config
+
+    root = tmp_path / "data"
+    write_kitti_sequence(root, "00", num_frames=num_frames, image_hw=(24, 32))
+    config = tiny_config()
+    config.data.format, config.data.root = "kitti", str(root)
+    config.data.cache_dir = str(tmp_path / "cache")
+    config.eval.update(eval_overrides)
+    model = build_model(config.model)
+    shapes = jax.eval_shape(
+        lambda: init_variables(
+            model, jax.random.PRNGKey(0), config.data.image_size, config.data.num_points
+        )
+    )
+    variables = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
+    state = create_train_state(model, variables, make_optimizer(config.train, 10))
+    workdir = tmp_path / "run"
+    write_config(workdir, config)
+    ckpts = Checkpoints(workdir, config)
+    ckpts.save(1, state.replace(step=jnp.int32(1)), {"data": {"epoch": 0, "batch": 1}}, best=True)
+    ckpts.close()
+    return workdir
+
+
+def test_cli_refuses_a_min_gap_the_sequence_is_too_short_for(tmp_path, capsys):
+    workdir = _kitti_run(tmp_path, 12, min_gap=50)
+    out = tmp_path / "loops.g2o"
+    code = main(["--workdir", str(workdir), "--sequence", "00", "--out", str(out), "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert err.startswith("error: eval.min_gap=50: sequence '00' has 12 frames"), err
+    assert err.count("\n") == 1 and not out.exists()
+
+
+def test_cli_notes_that_it_verifies_a_run_with_verification_off(tmp_path, capsys, monkeypatch):
+    # Descriptors of the frames without compiling the network: the note is what is tested.
+    monkeypatch.setattr(
+        "lcpr_jax.embed.embed_sequence",
+        lambda model, variables, cache, *args: np.eye(len(cache), dtype=np.float32),
+    )
+    workdir = _kitti_run(tmp_path, 6, min_gap=2, verify_top_k=0)
+    out = tmp_path / "loops.csv"
+    argv = ["--workdir", str(workdir), "--sequence", "00", "--out", str(out)]
+    assert main([*argv, "--format", "csv", "--quiet"]) == 0
+    err = capsys.readouterr().err
+    assert "eval.verify_top_k=0 (off)" in err and "best candidate all the same" in err, err
+    assert out.read_text().startswith("query,match,")

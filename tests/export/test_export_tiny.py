@@ -1,6 +1,7 @@
 """The tiny LCPR model exported by `python -m lcpr_jax.export`: files, model.json, parity."""
 
 import json
+import shutil
 import subprocess
 import sys
 
@@ -106,6 +107,103 @@ def test_cli_without_a_checkpoint_says_so(tmp_path, capsys):
     assert main(["--workdir", str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and "no checkpoint found" in err and "Traceback" not in err
+
+
+def _bad_run(evaluated_run, tmp_path, **changes):
+    """A copy of evaluated_run with `changes` made to its eval/results.json ("whitening"
+    given a dict: the keys of that entry to drop)."""
+    workdir = tmp_path / "run"
+    shutil.copytree(evaluated_run, workdir)
+    file = workdir / "eval" / "results.json"
+    results = json.loads(file.read_text())
+    for key, value in changes.items():
+        if key == "whitening":
+            results[key] = {k: v for k, v in results[key].items() if k not in value}
+        else:
+            results[key] = value
+    file.write_text(json.dumps(results))
+    return workdir
+
+
+def _refused(capsys, workdir, *args, words=()):
+    """Runs the command line into tmp out; asserts rc 2, one `error:` sentence holding
+    `words` and that nothing was written."""
+    out = workdir.parent / "out"
+    code = main(["--workdir", str(workdir), "--out", str(out), "--formats", "jax", *args])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert err.startswith("error: ") and err.count("\n") == 1 and "Traceback" not in err, err
+    for word in words:
+        assert word in err, err
+    assert not out.exists()
+    return err
+
+
+@pytest.mark.parametrize(
+    "changes, words",
+    [
+        ({"whitening": ["file"]}, ['"whitening" names no "file"']),
+        ({"point_draws": "abc"}, ["\"point_draws\" is 'abc'", "integer >= 1"]),
+        ({"point_draws": 0}, ['"point_draws" is 0']),
+        ({"branch_weighting": "bogus"}, ["\"branch_weighting\" is 'bogus'", "'equal'"]),
+    ],
+)
+def test_a_bad_value_of_results_json_names_the_file_and_key(
+    evaluated_run, tmp_path, capsys, changes, words
+):
+    workdir = _bad_run(evaluated_run, tmp_path, **changes)
+    _refused(capsys, workdir, words=[str(workdir / "eval" / "results.json"), *words])
+
+
+def test_a_truncated_whitening_is_named_and_not_copied(evaluated_run, tmp_path, capsys):
+    workdir = _bad_run(evaluated_run, tmp_path)
+    whitening = workdir / "eval" / "whitening.npz"
+    whitening.write_bytes(whitening.read_bytes()[:200])
+    _refused(capsys, workdir, words=[f"whitening file {whitening}: unreadable"])
+
+
+@pytest.mark.parametrize("inside", ["eval", ".", "best", "checkpoints/sub"])
+def test_an_out_the_export_reads_from_is_refused(evaluated_run, tmp_path, capsys, inside):
+    workdir = _bad_run(evaluated_run, tmp_path)
+    before = {p: p.read_bytes() for p in workdir.rglob("*") if p.is_file()}
+    out = workdir / inside
+    code = main(["--workdir", str(workdir), "--out", str(out), "--formats", "jax"])
+    err = capsys.readouterr().err
+    assert code == 2 and err.startswith(f"error: --out {out}: ") and err.count("\n") == 1, err
+    assert {p: p.read_bytes() for p in workdir.rglob("*") if p.is_file()} == before
+
+
+def test_bad_formats_are_one_sentence_before_anything_is_restored_or_written(evaluated_run):
+    """A subprocess: stderr must hold nothing but the sentence (no Orbax notes of a restore)."""
+    result = subprocess.run(
+        [sys.executable, "-m", "lcpr_jax.export", "--workdir", str(evaluated_run)]
+        + ["--formats", "bogus"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert result.returncode == 2
+    assert result.stderr.splitlines() == [
+        "error: export formats ['bogus']: expected a subset of ['jax', 'onnx']"
+    ]
+    assert not (evaluated_run / "export").exists()
+
+
+def test_an_export_says_nothing_but_what_it_wrote(evaluated_run, tmp_path):
+    result = subprocess.run(
+        [sys.executable, "-m", "lcpr_jax.export", "--workdir", str(evaluated_run)]
+        + ["--out", str(tmp_path / "out"), "--formats", "jax"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert result.returncode == 0, result.stderr
+    assert result.stderr.splitlines() == [
+        f"exported step {STEP} of {evaluated_run} to {tmp_path / 'out'}: ['jax']"
+    ]
+    assert (tmp_path / "out" / "whitening.npz").read_bytes() == (
+        evaluated_run / "eval" / "whitening.npz"
+    ).read_bytes()
 
 
 _CLIENT = __import__("pathlib").Path(__file__).with_name("standalone_client.py")

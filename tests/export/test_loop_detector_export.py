@@ -47,44 +47,19 @@ def test_a_saved_whitening_goes_with_the_export(tiny_export, tmp_path):
     np.testing.assert_allclose(np.linalg.norm(on_onnx.descriptors, axis=1), 1.0, atol=1e-5)
 
 
-def _evaluated_run(workdir, config, variables):
-    """A run as evaluate.py leaves it for checkpoint best: results.json with 3 point draws,
-    equal branch weights (the run trained with the paper's), a raw and a whitened
-    threshold, and its whitening.npz (fitted on random descriptors)."""
-    import json
-
-    from lcpr_jax.retrieval.whitening import fit_whitening
-    from tests.export.conftest import write_run
-
-    write_run(workdir, config, variables)
-    (workdir / "eval").mkdir()
-    fit_whitening(np.random.default_rng(0).normal(size=(200, 96)), -0.5).save(
-        workdir / "eval" / "whitening.npz"
-    )
-    rows = {"LCPR": 0.7, "LCPR + whitening": 0.9}
-    results = {
-        "checkpoint": "best",
-        "point_draws": 3,
-        "branch_weighting": "equal",
-        "primary": "LCPR",
-        "methods": {row: {"02": {"threshold_at_max_f1": t}} for row, t in rows.items()},
-        "whitening": {"file": "whitening.npz", "power": -0.5},
-    }
-    (workdir / "eval" / "results.json").write_text(json.dumps(results))
-
-
 def test_the_export_carries_what_the_evaluation_found(tmp_path):
     """model.json records the evaluated draws, thresholds and whitening (copied beside the
     files), the export and from_checkpoint describe with the evaluated branch weighting,
     and from_export's defaults then run the detector from_checkpoint runs."""
     from lcpr_jax.export.model_card import read_card
     from lcpr_jax.export.run import export_checkpoint
+    from tests.export.conftest import write_evaluated_run
     from tests.export.frames import config_for, variables_for
 
     config = config_for("tiny")
     variables = variables_for(config)
     workdir = tmp_path / "run"
-    _evaluated_run(workdir, config, variables)
+    write_evaluated_run(workdir, config, variables)
     out = tmp_path / "export"
     export_checkpoint(workdir, "best", out, formats=("jax",))
     section = read_card(out)["evaluation"]
