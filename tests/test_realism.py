@@ -78,3 +78,26 @@ def test_cli_against_real_kitti(small_world, shared_data, tmp_path, capsys):
 def test_missing_folder_is_one_sentence(tmp_path, capsys):
     assert realism.main(["--real", str(tmp_path), "--synthetic", str(tmp_path)]) == 2
     assert "no velodyne" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "flag, value, words",
+    [
+        ("--frames", "0", ["--frames: 0, expected an integer >= 1"]),
+        ("--frames", "-3", ["--frames: -3"]),
+        ("--png", "r.xyz", ["r.xyz: OpenCV cannot write '.xyz' files", ".png"]),
+        ("--png", "r", ["a name without an extension"]),
+    ],
+)
+def test_bad_frames_and_png_are_refused_before_any_scan_is_read(
+    tmp_path, capsys, flag, value, words
+):
+    # The folders hold no scans: reading them first would say "no velodyne" instead.
+    value = str(tmp_path / value) if flag == "--png" else value
+    argv = ["--real", str(tmp_path / "real"), "--synthetic", str(tmp_path / "syn")]
+    assert realism.main([*argv, flag, value]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and err.count("\n") == 1, err
+    for word in words:
+        assert word in err, err
+    assert list(tmp_path.iterdir()) == []

@@ -42,7 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lcpr_jax.errors import DataError
+from lcpr_jax.errors import DataError, LcprError, OutputError, checked_count, writable_file
 from lcpr_jax.handcrafted import scan_context as sc
 
 RANGE_BINS = (0.0, 5.0, 10.0, 20.0, 40.0, 80.0)  # metres, horizontal distance
@@ -310,6 +310,19 @@ def write_png(path, real_view: dict, synthetic_view: dict) -> None:
         raise DataError(f"{path}: could not write the PNG")
 
 
+def checked_png(path) -> Path:
+    """`path` as a Path when OpenCV has a writer for its extension and the file can be
+    made, else OutputError naming it: checked before any scan is read (cv2.imwrite found
+    no writer only once both sequences had been read)."""
+    import cv2
+
+    path = Path(path)
+    if not cv2.haveImageWriter(str(path)):
+        kind = f"'{path.suffix}' files" if path.suffix else "a name without an extension"
+        raise OutputError(f"--png {path}: OpenCV cannot write {kind}; expected e.g. .png or .jpg")
+    return writable_file(path, "--png")
+
+
 def report(real, synthetic, png=None, frames: int = 12) -> list[dict]:
     """Rows of the report (see the module docstring); writes the PNG when `png` is given."""
     real_stats, real_view = statistics(real, True, frames)
@@ -338,8 +351,11 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     png = args.png or str(Path(args.synthetic) / "realism.png")
     try:
+        # Before any data is read: a bad count or output found at the end is time lost.
+        checked_count(args.frames, "--frames")
+        checked_png(png)
         rows = report(args.real, args.synthetic, png, args.frames)
-    except DataError as err:
+    except LcprError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     print(format_table(rows))

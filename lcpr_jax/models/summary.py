@@ -5,12 +5,16 @@ python -m lcpr_jax.models.summary --config configs/default.py:paper
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 from absl import app, flags
-from ml_collections import config_flags
 
-_CONFIG = config_flags.DEFINE_config_file("config", "configs/default.py", "Config file[:variant].")
-_BATCH = flags.DEFINE_integer("batch", 1, "Frames per forward for the FLOP count.")
+from lcpr_jax.command_line import define_config_file, parse_flags, refuse_arguments
+from lcpr_jax.errors import ConfigError, LcprError, checked_count
+
+_CONFIG = define_config_file("configs/default.py", "Config file[:variant].")
+_BATCH = flags.DEFINE_integer("batch", 1, "Frames per forward for the FLOP count.", lower_bound=1)
 _TRAIN = flags.DEFINE_bool("train", False, "Also count a train-mode forward + backward.")
 
 # Which branch each top-level module serves (the fusion branch also uses both encoders).
@@ -34,12 +38,19 @@ def count(tree) -> int:
 
 
 def input_specs(config, batch: int):
+    """Shapes of a batch of `batch` frames; ConfigError naming a size below 1 (XLA's own
+    error would come from deep inside the first trace)."""
     import jax
     import jax.numpy as jnp
 
-    height, width = config.data.image_size
+    checked_count(batch, "--batch")
+    size = tuple(config.data.image_size)
+    if len(size) != 2:
+        raise ConfigError(f"data.image_size={size!r}: expected (height, width)")
+    height, width = (checked_count(v, "data.image_size") for v in size)
+    num_points = checked_count(config.data.num_points, "data.num_points")
     images = jax.ShapeDtypeStruct((batch, height, width, 3), jnp.float32)
-    points = jax.ShapeDtypeStruct((batch, config.data.num_points, 3), jnp.float32)
+    points = jax.ShapeDtypeStruct((batch, num_points, 3), jnp.float32)
     return images, points
 
 
@@ -119,10 +130,15 @@ def summarize(config, batch: int = 1, train: bool = False) -> str:
     return "\n".join(lines)
 
 
-def main(argv):
-    del argv
-    print(summarize(_CONFIG.value, _BATCH.value, _TRAIN.value))
+def main(argv) -> int:
+    refuse_arguments(argv)
+    try:
+        print(summarize(_CONFIG.value, _BATCH.value, _TRAIN.value))
+    except LcprError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    return 0
 
 
 if __name__ == "__main__":
-    app.run(main)
+    app.run(main, flags_parser=parse_flags)
