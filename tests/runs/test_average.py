@@ -14,18 +14,24 @@ from tests.runs.test_checkpoints import _saved_run
 from tests.train.tiny_data import tiny_config
 
 
-def test_average_of_the_last_checkpoints_is_their_mean(tmp_path):
-    run, out = tmp_path / "run", tmp_path / "avg"
-    _saved_run(run, tiny_config(keep_checkpoints=3), steps=(1, 2, 3))
-    # Each saved step adds 1.0 to every parameter: the mean of steps 2 and 3 is step 2 + 0.5.
-    assert average.main(["--workdir", str(run), "--out", str(out), "--last", "2"]) == 0
-    config, mean = load_variables(out, "best")
+def _assert_mean_of_steps_2_and_3(run, mean) -> dict:
+    """Each saved step adds 1.0 to every parameter: the mean of steps 2 and 3 is step 2 +
+    0.5. Returns step 2's variables."""
     _, step2 = load_variables(run, str(run / "checkpoints" / "2"))
     jax.tree.map(
         lambda m, s: np.testing.assert_allclose(m, np.asarray(s) + 0.5, rtol=1e-6),
         mean["params"],
         step2["params"],
     )
+    return step2
+
+
+def test_average_of_the_last_checkpoints_is_their_mean(tmp_path):
+    run, out = tmp_path / "run", tmp_path / "avg"
+    _saved_run(run, tiny_config(keep_checkpoints=3), steps=(1, 2, 3))
+    assert average.main(["--workdir", str(run), "--out", str(out), "--last", "2"]) == 0
+    config, mean = load_variables(out, "best")
+    step2 = _assert_mean_of_steps_2_and_3(run, mean)
     # BatchNorm statistics are averaged too (all steps share them here).
     jax.tree.map(np.testing.assert_array_equal, mean["batch_stats"], step2["batch_stats"])
     assert "weights of steps 2+3 averaged" in config.variant
@@ -101,12 +107,7 @@ def test_a_rerun_replaces_its_own_earlier_output(tmp_path):
     # The same last step 3: the new mean (steps 2 and 3) replaces best/3, not kept beside it.
     assert _average_cli(run, out, "--last", "2") == 0
     _, mean = load_variables(out, "best")
-    _, step2 = load_variables(run, str(run / "checkpoints" / "2"))
-    jax.tree.map(
-        lambda m, s: np.testing.assert_allclose(m, np.asarray(s) + 0.5, rtol=1e-6),
-        mean["params"],
-        step2["params"],
-    )
+    _assert_mean_of_steps_2_and_3(run, mean)
     assert json.loads((out / "average.json").read_text())["averaged_steps"] == [2, 3]
     assert sorted(p.name for p in out.iterdir()) == [
         "average.json", "best", "checkpoints", "config.json"
