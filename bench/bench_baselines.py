@@ -18,6 +18,7 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
+from bench_args import count
 
 from lcpr_jax.config_file import load_module
 from lcpr_jax.models import build_model
@@ -55,8 +56,8 @@ def range_images(config, points) -> dict:
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--size", default="default", choices=["default", "tiny", "paper"])
-    parser.add_argument("--batch", type=int, default=8)
-    parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--batch", type=count, default=8)
+    parser.add_argument("--rounds", type=count, default=3)
     parser.add_argument("--models", default="", help="comma-separated subset, e.g. lcpr,netvlad")
     args = parser.parse_args()
 

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import jax
 import numpy as np
+from bench_args import count
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -42,7 +43,7 @@ def _seconds(fn, inputs):
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--config", default="configs/default.py:paper")
-    parser.add_argument("--reps", type=int, default=3)
+    parser.add_argument("--reps", type=count, default=3)
     parser.add_argument("--threads", type=int, default=0, help="onnxruntime threads (0: all)")
     args = parser.parse_args(argv)
     config = load_config(args.config, root=ROOT)

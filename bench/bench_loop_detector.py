@@ -43,6 +43,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from bench_args import count
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -181,8 +182,8 @@ def bench(
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--variants", nargs="+", default=["default"], help="default, paper, tiny")
-    parser.add_argument("--db", type=int, default=10_000, help="database frames")
-    parser.add_argument("--frames", type=int, default=10, help="timed frames per variant")
+    parser.add_argument("--db", type=count, default=10_000, help="database frames")
+    parser.add_argument("--frames", type=count, default=10, help="timed frames per variant")
     parser.add_argument("--workdir", default=None, help="a trained run instead of random weights")
     parser.add_argument(
         "--plain",

@@ -122,6 +122,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 import torch
+from bench_args import count, counts
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -473,8 +474,8 @@ def step_parity(out, out_cached) -> dict:
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--config", default="configs/default.py:paper")
-    parser.add_argument("--rounds", type=int, default=3)
-    parser.add_argument("--batches", default="1,16")
+    parser.add_argument("--rounds", type=count, default=3)
+    parser.add_argument("--batches", type=counts, default=[1, 16])
     parser.add_argument(
         "--train_batch",
         type=int,
@@ -490,7 +491,7 @@ def main():
     torch.set_num_threads(max(1, torch.get_num_threads()))
     cfg = load_config(args.config, root=ROOT)
     model = build_model(cfg.model)
-    batches = [int(b) for b in args.batches.split(",")]
+    batches = list(args.batches)
     images, points = random_inputs(cfg, batch=max(batches + [args.train_batch]), seed=0)
     variables = random_variables(model, images[:1], points[:1], seed=0)
     ref = torch_net(cfg.model, variables).eval()

@@ -23,6 +23,7 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
+from bench_args import count
 from scipy.spatial import cKDTree
 
 from lcpr_jax.ops import farthest_point_sample, knn_indices
@@ -166,11 +167,11 @@ def check_exact(clouds, centres, num_samples, k) -> dict:
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--points", type=int, default=8192)
-    parser.add_argument("--samples", type=int, default=512)
-    parser.add_argument("--k", type=int, default=32)
-    parser.add_argument("--batches", type=int, nargs="+", default=[1, 16])
-    parser.add_argument("--rounds", type=int, default=5)
+    parser.add_argument("--points", type=count, default=8192)
+    parser.add_argument("--samples", type=count, default=512)
+    parser.add_argument("--k", type=count, default=32)
+    parser.add_argument("--batches", type=count, nargs="+", default=[1, 16])
+    parser.add_argument("--rounds", type=count, default=5)
     args = parser.parse_args()
 
     all_clouds, source = load_clouds(max(args.batches), args.points)

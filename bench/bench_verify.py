@@ -34,6 +34,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from bench_args import count
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -189,9 +190,9 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", default="data/synthetic", help="KITTI-format root")
     parser.add_argument("--sequence", default="02")
-    parser.add_argument("--queries", type=int, default=60)
-    parser.add_argument("--top-k", type=int, default=3)
-    parser.add_argument("--repeats", type=int, default=2, help="alternated runs of each path")
+    parser.add_argument("--queries", type=count, default=60)
+    parser.add_argument("--top-k", type=count, default=3)
+    parser.add_argument("--repeats", type=count, default=2, help="alternated runs of each path")
     parser.add_argument("--save-scans", default=None, help="npz of the downsampled scans")
     args = parser.parse_args()
     from lcpr_jax.evaluation import verify

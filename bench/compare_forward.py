@@ -22,6 +22,7 @@ import sys
 import time
 
 import numpy as np
+from bench_args import count
 
 _PACKAGES = ("lcpr_jax", "configs", "tests")
 
@@ -101,8 +102,8 @@ def main():
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("roots", nargs="+", help="checkouts with lcpr_jax/, configs/, tests/")
-    parser.add_argument("--batch", type=int, default=1)
-    parser.add_argument("--rounds", type=int, default=30)
+    parser.add_argument("--batch", type=count, default=1)
+    parser.add_argument("--rounds", type=count, default=30)
     parser.add_argument("--train", action="store_true", help="time the training step")
     args = parser.parse_args()
     roots = [os.path.abspath(r) for r in args.roots]
