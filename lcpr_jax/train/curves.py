@@ -3,49 +3,15 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
 from lcpr_jax.errors import DataError, LcprError, OutputError, writable_file
+from lcpr_jax.train.metrics_log import read_metrics_file
 
 # Formats matplotlib writes on its own (Agg with Pillow, its PDF, SVG and PostScript
 # backends); "pgf" needs LaTeX and "raw" / "rgba" are no image files a viewer opens.
 PLOT_FORMATS = ("png", "pdf", "svg", "svgz", "eps", "ps", "jpg", "jpeg", "tif", "tiff", "webp")
-
-
-def read_metrics(path: Path) -> list[dict]:
-    """Records of metrics.jsonl; a torn last line (a run killed mid-write) is skipped."""
-    records = []
-    try:
-        lines = path.read_text().splitlines()
-    except (OSError, UnicodeDecodeError) as err:
-        raise DataError(f"{path}: unreadable ({err})") from None
-    for number, line in enumerate(lines, start=1):
-        if not line.strip():
-            continue
-        try:
-            record = json.loads(line)
-        except json.JSONDecodeError as err:
-            if number == len(lines):
-                break
-            raise DataError(f"{path}: line {number} is not JSON ({err.msg})") from err
-        records.append(_checked_record(record, path, number))
-    return records
-
-
-def _checked_record(record, path: Path, number: int) -> dict:
-    """`record` when it is a JSON object with a numeric "step" (what MetricsLog writes),
-    else DataError naming the file and line."""
-    if not isinstance(record, dict):
-        raise DataError(
-            f"{path}: line {number} is a JSON {type(record).__name__}, expected an object "
-            'with a "step"'
-        )
-    step = record.get("step")
-    if isinstance(step, bool) or not isinstance(step, (int, float)):
-        raise DataError(f'{path}: line {number} has no numeric "step" ({record.get("step")!r})')
-    return record
 
 
 def checked_plot_path(out: str | Path, what: str) -> Path:
@@ -114,7 +80,7 @@ def plot_curves(workdir: str | Path, out: str | Path | None = None) -> Path:
     if not path.is_file():
         raise DataError(f"{path}: not found; train a run in {workdir} first")
     out = checked_plot_path(out or workdir / "training_curves.png", "--out" if out else "plot")
-    panels = curve_series(read_metrics(path))
+    panels = curve_series(read_metrics_file(path))
     titles = {
         "loss": "training loss",
         "triplets": "triplets (descriptor distances)",

@@ -7,6 +7,8 @@ import math
 import os
 from pathlib import Path
 
+from lcpr_jax.errors import DataError
+
 METRICS_FILE = "metrics.jsonl"
 
 
@@ -23,17 +25,45 @@ def _summary_writer(logdir: Path):
 
 
 def read_metrics(workdir: str | os.PathLike) -> list[dict]:
-    """All records of `workdir/metrics.jsonl` (an unfinished last line is skipped)."""
+    """All records of `workdir/metrics.jsonl` ([] without one; read_metrics_file)."""
     path = Path(workdir) / METRICS_FILE
-    if not path.is_file():
-        return []
+    return read_metrics_file(path) if path.is_file() else []
+
+
+def read_metrics_file(path: Path) -> list[dict]:
+    """Records of a metrics.jsonl; a torn last line (a run killed mid-write) is skipped,
+    any other line that is not a record MetricsLog writes is a DataError naming the file
+    and line (a resumed run would rewrite the file without it)."""
     records = []
-    for line in path.read_text().splitlines():
+    try:
+        lines = path.read_text().splitlines()
+    except (OSError, UnicodeDecodeError) as err:
+        raise DataError(f"{path}: unreadable ({err})") from None
+    for number, line in enumerate(lines, start=1):
+        if not line.strip():
+            continue
         try:
-            records.append(json.loads(line))
-        except json.JSONDecodeError:
-            continue  # a line cut by a killed process
+            record = json.loads(line)
+        except json.JSONDecodeError as err:
+            if number == len(lines):
+                break
+            raise DataError(f"{path}: line {number} is not JSON ({err.msg})") from err
+        records.append(_checked_record(record, path, number))
     return records
+
+
+def _checked_record(record, path: Path, number: int) -> dict:
+    """`record` when it is a JSON object with a numeric "step" (what MetricsLog writes),
+    else DataError naming the file and line."""
+    if not isinstance(record, dict):
+        raise DataError(
+            f"{path}: line {number} is a JSON {type(record).__name__}, expected an object "
+            'with a "step"'
+        )
+    step = record.get("step")
+    if isinstance(step, bool) or not isinstance(step, (int, float)):
+        raise DataError(f'{path}: line {number} has no numeric "step" ({record.get("step")!r})')
+    return record
 
 
 class MetricsLog:

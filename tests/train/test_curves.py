@@ -5,7 +5,8 @@ import json
 import pytest
 
 from lcpr_jax.errors import DataError
-from lcpr_jax.train.curves import curve_series, main, plot_curves, read_metrics
+from lcpr_jax.train.curves import curve_series, main, plot_curves
+from lcpr_jax.train.metrics_log import read_metrics_file as read_metrics
 
 
 def _write(path, records, tail=""):
@@ -86,3 +87,21 @@ def test_out_folder_is_made_and_a_bad_extension_names_the_supported_ones(tmp_pat
         assert err.count("\n") == 1 and not out.exists()
     assert main([str(tmp_path), "--out", str(tmp_path / "plots")]) == 2
     assert "plots: is a folder, expected a file" in capsys.readouterr().err
+
+
+def test_a_resumed_log_refuses_a_damaged_line_and_leaves_the_file(tmp_path):
+    """MetricsLog rewrites metrics.jsonl on resume: a line that is no record (it used to
+    crash on `r.get`, or vanish from the file) stops it, naming the line, file unchanged."""
+    from lcpr_jax.train.metrics_log import MetricsLog
+
+    path = tmp_path / "metrics.jsonl"
+    text = '{"step": 1, "loss": 0.4}\n[1, 2]\n{"step": 3, "loss": 0.1}\n'
+    path.write_text(text)
+    with pytest.raises(DataError, match="line 2 is a JSON list"):
+        MetricsLog(tmp_path, resume_step=3, tensorboard=False)
+    assert path.read_text() == text
+    path.write_text('{"step": 1, "loss": 0.4}\n{"step": 3, "lo')  # a run killed mid-write
+    log = MetricsLog(tmp_path, resume_step=3, tensorboard=False)
+    log.write(4, {"loss": 0.05})
+    log.close()
+    assert [r["step"] for r in read_metrics(path)] == [1, 4]
