@@ -64,8 +64,11 @@ def saved_threshold(workdir, whitened: bool = False) -> float | None:
             for r in results["methods"][primary].values()
             if r.get("threshold_at_max_f1") is not None
         ]
-    except (KeyError, TypeError):
+    except (KeyError, TypeError, AttributeError):
         return None
+    bad = [v for v in values if isinstance(v, bool) or not isinstance(v, (int, float))]
+    if bad:  # np.mean of a string was a traceback from the detector or the export
+        raise _malformed(workdir, "threshold_at_max_f1", bad[0], "a number")
     return float(np.mean(values)) if values else None
 
 

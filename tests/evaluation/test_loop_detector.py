@@ -134,3 +134,9 @@ def test_bad_settings_and_an_empty_image_are_one_sentence(setup, tmp_path):
     (tmp_path / "eval" / "results.json").write_text(json.dumps([1, 2]))
     with pytest.raises(CheckpointError, match="not the results evaluate.py writes"):
         saved_threshold(tmp_path)
+    bad = {"primary": "LCPR", "methods": {"LCPR": {"00": {"threshold_at_max_f1": "0.5"}}}}
+    (tmp_path / "eval" / "results.json").write_text(json.dumps(bad))
+    with pytest.raises(
+        CheckpointError, match="\"threshold_at_max_f1\" is '0.5', expected a number"
+    ):
+        saved_threshold(tmp_path)
