@@ -107,6 +107,10 @@ def main():
     parser.add_argument("--train", action="store_true", help="time the training step")
     args = parser.parse_args()
     roots = [os.path.abspath(r) for r in args.roots]
+    for root in roots:  # each is imported as the package: a wrong folder was a ModuleNotFoundError
+        missing = [d for d in ("lcpr_jax", "configs", "tests") if not os.path.isdir(f"{root}/{d}")]
+        if missing:
+            parser.error(f"{root}: no {', '.join(missing)} folder; expected a checkout of lcpr-jax")
     fns = {root: compile_forward(root, args.batch, args.train) for root in roots}
     flat = _first_leaves if args.train else (lambda out: out)
     outs = {root: np.asarray(flat(c(v, i, p))) for root, (c, v, i, p) in fns.items()}

@@ -431,8 +431,15 @@ def main(argv=None):
         "mistakes": mistakes,
         "postprocess": postprocess,
     }
-    commands[args.command](args)
+    from lcpr_jax.errors import LcprError
+
+    try:
+        commands[args.command](args)
+    except LcprError as err:  # a workdir without a run, a sequence not prepared: one line
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
