@@ -69,7 +69,7 @@ def images(args) -> list[dict]:
     pairs = [(Path(args.scans) / f"{r.stem}.bin", r) for r in refs]
     pairs = [(s, r) for s, r in pairs if s.is_file()]
     if not pairs:
-        sys.exit(f"no scan of {args.scans} has an image in {args.images}")
+        sys.exit(f"error: no scan of {args.scans} has an image in {args.images}")
     rows = []
     for name in ["published", *sorted(RECIPES)]:
         levels, differ, occupied = np.zeros(11, np.int64), [], []

@@ -67,7 +67,9 @@ def point_branch(args) -> None:
 
     config, variables = load_variables(args.demo, args.checkpoint)
     if "points" not in tuple(config.model.branches):
-        sys.exit(f"{args.demo}: model.branches {tuple(config.model.branches)} has no point branch")
+        sys.exit(
+            f"error: {args.demo}: model.branches {tuple(config.model.branches)} has no point branch"
+        )
     pruned = {k: {m: v[m] for m in POINT_MODULES if m in v} for k, v in variables.items() if v}
     out = ml_collections.ConfigDict(config.to_dict())
     out.model.branches = ("points",)
