@@ -58,7 +58,6 @@ def test_targets_compare_with_the_issue_bounds():
     assert got == {"train_step_jax_over_torch_at_least_1.5": False, "forward_b1_under_10_ms": True}
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize(
     "args, words",
     [
@@ -77,6 +76,7 @@ def test_a_misspelt_section_or_missing_world_stops_before_any_section(
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_small_device_check_on_two_cpu_devices_without_open3d(tmp_path):
     """The whole check, --small, on two host devices (so the shard_map run happens) with
     Open3D blocked: every section runs, the exactness checks hold, figures are positive."""
