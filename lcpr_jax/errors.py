@@ -1,6 +1,7 @@
 """Exception types the project raises for problems a user can fix, and the small checks
 modules of several layers share: a count (`checked_count`) and an output path the command
-line names (`writable_dir`, `writable_file`), checked before the expensive work starts."""
+line names (`writable_dir`, `writable_file`), checked before the expensive work starts, and
+the swap of a finished output over an earlier one (`replace_entries`)."""
 
 import contextlib
 import os
@@ -105,3 +106,31 @@ def writable_file(path: str | os.PathLike, what: str, create: bool = False) -> P
     except OSError as err:
         raise OutputError(f"{label}: cannot write there ({err.strerror or err})") from None
     return path
+
+
+def replace_entries(built: Path, out: Path, aside: Path, names, what: str) -> None:
+    """Moves the entries `names` of the complete folder `built` into `out` (made when
+    missing), those already in `out` first into `aside`: renames, so `built`, `aside` and
+    `out` must be on one disk. Out go in the order of `names`, in the reverse order, so the
+    first name (say an index of the others) is gone first and back last. A rename that
+    fails puts back what had moved and is an OutputError naming `what` and `out`; `out`
+    itself (a link, its mode) and its other entries stay as they were."""
+    names = list(names)
+    out.mkdir(exist_ok=True)
+    moved = []  # (from, to), in order
+    try:
+        for name in names:
+            if os.path.lexists(out / name):
+                os.rename(out / name, aside / name)
+                moved.append((out / name, aside / name))
+        for name in reversed(names):
+            if os.path.lexists(built / name):
+                os.rename(built / name, out / name)
+                moved.append((built / name, out / name))
+    except OSError as err:
+        for source, target in reversed(moved):
+            with contextlib.suppress(OSError):
+                os.rename(target, source)
+        raise OutputError(
+            f"{what} {out}: cannot replace its files ({err.strerror or err})"
+        ) from None

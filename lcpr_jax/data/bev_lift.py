@@ -57,7 +57,6 @@ anything lifted here.)
 from __future__ import annotations
 
 import argparse
-import contextlib
 import csv
 import io
 import os
@@ -71,7 +70,7 @@ from scipy.spatial.transform import Rotation
 from tqdm import tqdm
 
 from lcpr_jax.data.readers import read_sequence
-from lcpr_jax.errors import ConfigError, DataError, LcprError, OutputError, writable_dir
+from lcpr_jax.errors import ConfigError, DataError, LcprError, replace_entries, writable_dir
 
 CELL = 0.4  # metres: pixel size, and the voxels' x, y edge
 CENTRE = 75  # pixel index of 0 m
@@ -196,7 +195,9 @@ def convert_sequence(
     partial = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=home))
     try:
         _write_sequence(seq, partial, recipe, every, progress, f"{sequence} -> {out.name}")
-        _move_into_place(partial, out)
+        (partial / "old").mkdir()  # where the replaced files go, deleted with `partial`
+        # poses.csv out first and in last: it never lists scans that are not there.
+        replace_entries(partial, out, partial / "old", ("poses.csv", "scans"), "output")
     finally:
         shutil.rmtree(partial, ignore_errors=True)
     return out
@@ -224,33 +225,6 @@ def _write_sequence(seq, out: Path, recipe: str, every: int, progress: bool, des
         values = (*pose[:3, 3], *_quaternion(pose[:3, :3]))
         writer.writerow([f"{frame.timestamp:.6f}", *(f"{v:.6f}" for v in values), scan])
     (out / "poses.csv").write_text(lines.getvalue())
-
-
-def _move_into_place(built: Path, out: Path) -> None:
-    """Moves the complete sequence `built` to `out`; where `out` exists (--overwrite), only
-    its poses.csv and scans/ are replaced, by renames (its other files stay), the old ones
-    moved into `built` (deleted by the caller). A rename that fails puts back what had
-    moved and is an OutputError naming `out`."""
-    moved = []  # (from, to), in order
-    try:
-        if not os.path.lexists(out):
-            os.rename(built, out)
-            return
-        (built / "old").mkdir()
-        for entry in ("poses.csv", "scans"):  # poses.csv first: never beside other scans
-            if os.path.lexists(out / entry):
-                os.rename(out / entry, built / "old" / entry)
-                moved.append((out / entry, built / "old" / entry))
-        for entry in ("scans", "poses.csv"):
-            os.rename(built / entry, out / entry)
-            moved.append((built / entry, out / entry))
-    except OSError as err:
-        for source, target in reversed(moved):
-            with contextlib.suppress(OSError):
-                os.rename(target, source)
-        raise OutputError(
-            f"output {out}: cannot replace its files ({err.strerror or err})"
-        ) from None
 
 
 def main(argv=None) -> int:

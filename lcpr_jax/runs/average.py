@@ -36,6 +36,7 @@ from lcpr_jax.errors import (
     LcprError,
     OutputError,
     checked_count,
+    replace_entries,
     writable_dir,
 )
 from lcpr_jax.runs.checkpoints import BEST_DIR, LATEST_DIR, Checkpoints, load_variables
@@ -126,27 +127,6 @@ def _write_run(folder: Path, config, mean: dict, meta: dict) -> None:
     (folder / AVERAGE_FILE).write_text(json.dumps(meta, indent=1))
 
 
-def _swap_in(new: Path, out: Path, old: Path) -> None:
-    """Moves the entries of the complete run folder `new` into `out` (made when missing);
-    those of an earlier output there go to `old` first, and all go back if a move fails.
-    Entries move, not the folder: `out` itself (a link, its mode) stays as it was."""
-    out.mkdir(exist_ok=True)
-    aside, placed = [], []
-    try:
-        for entry in sorted(out.iterdir()):
-            entry.rename(old / entry.name)
-            aside.append(entry.name)
-        for entry in sorted(new.iterdir()):
-            entry.rename(out / entry.name)
-            placed.append(entry.name)
-    except OSError as err:
-        for name in placed:
-            (out / name).rename(new / name)
-        for name in aside:
-            (old / name).rename(out / name)
-        raise OutputError(f"--out {out}: cannot write there ({err.strerror or err})") from None
-
-
 def average_run(workdir, out, steps=None, last: int = 3) -> Path:
     """Writes the run folder `out` holding the mean of `workdir`'s checkpoints at `steps`
     (default: its `last` kept ones) as its best checkpoint; returns `out`. An earlier
@@ -171,7 +151,8 @@ def average_run(workdir, out, steps=None, last: int = 3) -> Path:
         new.mkdir()
         old.mkdir()
         _write_run(new, config, mean, meta)
-        _swap_in(new, out, old)
+        # config.json out first and in last: never beside another run's checkpoints.
+        replace_entries(new, out, old, (CONFIG_FILE, AVERAGE_FILE, BEST_DIR, LATEST_DIR), "--out")
     finally:
         shutil.rmtree(staging, ignore_errors=True)
     return out
