@@ -181,6 +181,18 @@ def quote_sequence_names(argv: list[str]) -> list[str]:
     return out
 
 
+def config_file_first(argv: list[str]) -> list[str]:
+    """`argv` with `--config=F` (or `--config F`) moved before every other argument:
+    config_flags refuses a `--config.K=V` override that comes before the file it
+    overrides, where a user writes flags in any order."""
+    for i, arg in enumerate(argv):
+        if arg.startswith("--config="):
+            return [arg, *argv[:i], *argv[i + 1 :]]
+        if arg == "--config" and i + 1 < len(argv):
+            return [arg, argv[i + 1], *argv[:i], *argv[i + 2 :]]
+    return argv
+
+
 def refuse_arguments(argv) -> None:
     """Exit 2 with one line when a command that takes only flags got positional arguments
     (absl's UsageError printed the whole usage text and exited 1)."""
@@ -194,9 +206,14 @@ def define_config_file(default: str, help_text: str, **kwargs):
 
     Without --config on the command line config_flags loads the default file and applies
     the --config.K=V overrides already here, at definition, so an unknown key there raised
-    a traceback before `parse_flags` could describe it."""
+    a traceback before `parse_flags` could describe it.
+
+    sys.argv is put in `config_file_first` order here, before anything reads it:
+    config_flags reads the overrides' names from sys.argv itself, not from the argv
+    app.run hands the parser."""
     from ml_collections import config_flags
 
+    sys.argv[1:] = config_file_first(sys.argv[1:])
     try:
         return config_flags.DEFINE_config_file("config", default, help_text, **kwargs)
     except Exception as err:  # the config file runs here: any error is the user's

@@ -15,6 +15,7 @@ import jax
 import jax.numpy as jnp
 import pytest
 
+from lcpr_jax.command_line import config_file_first
 from lcpr_jax.errors import CheckpointError
 from lcpr_jax.evaluation.loop_detector import LoopDetector
 from lcpr_jax.models import build_model
@@ -149,6 +150,32 @@ def test_without_config_a_bad_key_or_argument_is_one_sentence(tmp_path, script):
     assert result.returncode == 2
     _one_sentence(result, "unexpected arguments ['extra']")
     assert not workdir.exists()
+
+
+def test_config_file_first_moves_only_the_file():
+    argv = ["--config.seed=1", "--workdir=w", "--config", "c.py:tiny", "--config.a=2"]
+    assert config_file_first(argv) == [
+        "--config",
+        "c.py:tiny",
+        "--config.seed=1",
+        "--workdir=w",
+        "--config.a=2",
+    ]
+    assert config_file_first(["--config.seed=1", "--config=c.py"]) == [
+        "--config=c.py",
+        "--config.seed=1",
+    ]
+    assert config_file_first(["--config.seed=1", "--config"]) == ["--config.seed=1", "--config"]
+
+
+@pytest.mark.parametrize("script", ["train.py", "evaluate.py"])
+def test_an_override_before_config_applies(tmp_path, good, script):
+    """config_flags refused `--config.K=V --config F` ("Found ... before a value for
+    --config"); the override now applies: its range check is the sentence."""
+    result = _run(
+        script, "--config.eval.min_gap=-5", "--config", TINY, f"--workdir={good}", cwd=tmp_path
+    )
+    _one_sentence(result, "eval.min_gap=-5: expected 0 or more")
 
 
 @pytest.mark.parametrize("script", ["train.py", "evaluate.py"])
