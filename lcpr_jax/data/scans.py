@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lcpr_jax.data.cloud_header import check_cloud_header
 from lcpr_jax.data.npy import open_npy
 from lcpr_jax.errors import DataError
 from lcpr_jax.open3d_import import import_open3d
@@ -111,6 +112,7 @@ def read_open3d(path: str | os.PathLike) -> np.ndarray:
     path = Path(path)
     if not path.is_file():
         raise DataError(f"scan {path}: file not found")
+    check_cloud_header(path)  # Open3D fills a body shorter than its header with garbage
     o3d = import_open3d(f"scan {path}: reading .pcd/.ply")  # lazily: only this format needs it
 
     # Open3D prints a warning and returns an empty cloud on unreadable files; the

@@ -3,6 +3,8 @@ copies and scripts do, and the check that a reader either reads or names the fil
 
 from __future__ import annotations
 
+import contextlib
+import resource
 import warnings
 from pathlib import Path
 
@@ -37,10 +39,38 @@ BAD_NUMBERS = [
 ]  # fmt: skip
 
 
+# What a reader may allocate beyond the process's size while the examples run.
+READER_MEMORY_BYTES = 4 << 30
+
+
+@contextlib.contextmanager
+def memory_cap(extra_bytes: int = READER_MEMORY_BYTES):
+    """The address space capped at its size now plus `extra_bytes`: a reader that asks
+    for gigabytes (Open3D did, for a damaged .pcd header) fails the test with
+    MemoryError and the example, where the OOM killer ended the pytest worker."""
+    try:
+        with open("/proc/self/statm") as f:
+            used = int(f.read().split()[0]) * resource.getpagesize()
+    except OSError:  # not Linux: no cap, the examples still run
+        yield
+        return
+    soft, hard = resource.getrlimit(resource.RLIMIT_AS)
+    cap = used + extra_bytes
+    if hard != resource.RLIM_INFINITY:
+        cap = min(cap, hard)
+    resource.setrlimit(resource.RLIMIT_AS, (cap, hard))
+    try:
+        yield
+    finally:
+        resource.setrlimit(resource.RLIMIT_AS, (soft, hard))
+
+
 def run(budget: int, strategy, check) -> None:
-    """`check(example)` for `budget` examples of `strategy`, under the fuzz profile."""
+    """`check(example)` for `budget` examples of `strategy`, under the fuzz profile and
+    `memory_cap`."""
     profile = settings(settings.get_profile("fuzz"), max_examples=budget)
-    profile(given(strategy)(check))()
+    with memory_cap():
+        profile(given(strategy)(check))()
 
 
 def read_or_named_error(read, path: Path, *also_named: str):
