@@ -39,6 +39,7 @@ import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 import traceback  # noqa: E402
+import types  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -128,7 +129,20 @@ def markdown(env: dict, rows) -> str:
     return "\n".join([head, *lines])
 
 
-SECTIONS = ("ops", "model", "training", "per_gpu")
+# Each section, run with the check's context (`run_sections`): one table, so a section
+# added here is also one --sections accepts.
+SECTIONS = {
+    "ops": lambda c: ops_section(*c.size["ops"][:3], c.size["ops"][3], c.size["reps"]),
+    "model": lambda c: model_section(
+        c.cfg, list(c.size["batches"]), c.size["train_frames"], c.size["reps"], c.torch_device
+    ),
+    "training": lambda c: training_section(
+        c.size["config"], c.data, c.workdir, c.size["steps"], c.size["batch_size"]
+    ),
+    "per_gpu": lambda c: per_gpu_processes_section(
+        c.size["config"], c.data, c.workdir, c.size["steps"], c.size["batch_size"], c.timeout_s
+    ),
+}
 
 
 def run_sections(args, size: dict, out: Path | None):
@@ -136,32 +150,24 @@ def run_sections(args, size: dict, out: Path | None):
     env = environment()
     if args.small and env["torch_device"] == "cpu":
         torch.set_num_threads(1)  # tiny ops: OpenMP workers only spin on a shared machine
-    cfg = load_config(size["config"], root=ROOT)
-    torch_device = torch.device(env["torch_device"])
-    workdir = Path(args.workdir or tempfile.mkdtemp(prefix="device_check_"))
-    data = Path(args.data).resolve() if args.data else None
-    sections = {
-        "ops": lambda: ops_section(*size["ops"][:3], size["ops"][3], size["reps"]),
-        "model": lambda: model_section(
-            cfg, list(size["batches"]), size["train_frames"], size["reps"], torch_device
-        ),
-        "training": lambda: training_section(
-            size["config"], data, workdir, size["steps"], size["batch_size"]
-        ),
-        "per_gpu": lambda: per_gpu_processes_section(
-            size["config"], data, workdir, size["steps"], size["batch_size"], args.timeout_s
-        ),
-    }
+    context = types.SimpleNamespace(
+        size=size,
+        cfg=load_config(size["config"], root=ROOT),
+        torch_device=torch.device(env["torch_device"]),
+        workdir=Path(args.workdir or tempfile.mkdtemp(prefix="device_check_")),
+        data=Path(args.data).resolve() if args.data else None,
+        timeout_s=args.timeout_s,
+    )
     rows, figures = [], {"size": args.size_name, **env}
-    for name, section in sections.items():
+    for name, section in SECTIONS.items():
         if args.sections and name not in args.sections.split(","):
             continue
-        if name in ("training", "per_gpu") and data is None:
+        if name in ("training", "per_gpu") and context.data is None:
             figures[f"{name}_skipped"] = "no --data world given"
             continue
         start = time.perf_counter()
         try:
-            r, f = section()
+            r, f = section(context)
             rows += r
             figures.update(f)
         except Exception as err:  # noqa: BLE001 - one failing section must not lose the rest

@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from lcpr_jax.errors import DataError, LcprError, OutputError, writable_file
-from lcpr_jax.train.metrics_log import read_metrics_file
+from lcpr_jax.train.metrics_log import METRICS_FILE, read_metrics_file
 
 # Formats matplotlib writes on its own (Agg with Pillow, its PDF, SVG and PostScript
 # backends); "pgf" needs LaTeX and "raw" / "rgba" are no image files a viewer opens.
@@ -76,7 +76,7 @@ def plot_curves(workdir: str | Path, out: str | Path | None = None) -> Path:
     import matplotlib.pyplot as plt
 
     workdir = Path(workdir)
-    path = workdir / "metrics.jsonl"
+    path = workdir / METRICS_FILE
     if not path.is_file():
         raise DataError(f"{path}: not found; train a run in {workdir} first")
     out = checked_plot_path(out or workdir / "training_curves.png", "--out" if out else "plot")
