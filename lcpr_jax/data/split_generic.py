@@ -50,18 +50,26 @@ def _check_name(name: str, option: str) -> None:
         )
 
 
+def _csv_rows(path: Path) -> list[list[str]]:
+    """The non-blank rows of the poses CSV `path`, header first."""
+    rows = csv.reader(io.StringIO(path.read_text(), newline=""))
+    return [r for r in rows if any(v.strip() for v in r)]
+
+
+def _file_columns(header: list[str]) -> list[int]:
+    return [i for i, h in enumerate(header) if h.strip().lower() in FILE_COLUMNS]
+
+
 def _file_fields(path: Path) -> list[str] | None:
     """The file columns' fields of the poses CSV `path`, or None when it is not one."""
     try:
-        rows = list(csv.reader(io.StringIO(path.read_text(), newline="")))
+        rows = _csv_rows(path)
     except (OSError, UnicodeDecodeError, csv.Error):
         return None
     if not rows:
         return None
-    files = [i for i, h in enumerate(rows[0]) if h.strip().lower() in FILE_COLUMNS]
-    return [
-        r[i].strip() for r in rows[1:] if any(v.strip() for v in r) for i in files if i < len(r)
-    ]
+    files = _file_columns(rows[0])
+    return [r[i].strip() for r in rows[1:] for i in files if i < len(r)]
 
 
 def _check_target(out: Path, sequence: str, option: str) -> None:
@@ -144,15 +152,14 @@ def split_generic(
     root = Path(root)
     # The source must read (one-sentence errors); it supplies the frames' positions.
     source = read_generic_sequence(root, sequence)
-    text = (root / sequence / "poses.csv").read_text()
-    rows = [r for r in csv.reader(io.StringIO(text, newline="")) if any(v.strip() for v in r)]
+    rows = _csv_rows(root / sequence / "poses.csv")
     header, body = rows[0], rows[1:]
     if len(body) < 2:
         raise ConfigError(
             f"sequence {sequence}: {len(body)} frame, expected at least 2 to split (a "
             "frame for each part)"
         )
-    files = [i for i, h in enumerate(header) if h.strip().lower() in FILE_COLUMNS]
+    files = _file_columns(header)
     cut = min(max(1, round(at * len(body))), len(body) - 1)
     for name, option in zip(names, options, strict=True):
         _check_target(root / name, sequence, option)  # both, before either is written
