@@ -405,6 +405,9 @@ def _train_config(size: str) -> ml_collections.ConfigDict:
     t.eval_every = 0  # steps between validations; 0: once per epoch
     t.checkpoint_every = 0  # steps between checkpoints; 0: once per epoch
     t.keep_checkpoints = 2
+    # A run (workdir: its best checkpoint; or a step folder) whose modules of the same
+    # shapes start this one's weights (lcpr_jax/train/warm_start.py); "" initialises all.
+    t.init_from = ""
     # auto: jit on one device, shard_map over a 1-D mesh "data" on several; or single | pmap.
     t.driver = "auto"
     if size == "tiny":

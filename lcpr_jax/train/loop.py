@@ -24,6 +24,7 @@ from lcpr_jax.models.inputs import check_lidar_only
 from lcpr_jax.retrieval.eval_settings import check_loop_length
 from lcpr_jax.runs.checkpoints import LATEST_DIR, Checkpoints
 from lcpr_jax.runs.config_store import write_config
+from lcpr_jax.train import warm_start
 from lcpr_jax.train.devices import make_driver
 from lcpr_jax.train.metrics_log import MetricsLog
 from lcpr_jax.train.preflight import check_before_data
@@ -200,13 +201,18 @@ def train_and_evaluate(config, workdir: str | os.PathLike, *, train_caches=None,
     for cache in val_caches:  # a validation that can only score 0 would pick no checkpoint
         if not isinstance(cache, tuple):
             check_loop_length(cache.name, len(cache), config.eval.min_gap)
+    init_key, step_key = jax.random.split(jax.random.PRNGKey(int(config.seed)))
+    variables = init_variables(model, init_key, config.data.image_size, config.data.num_points)
+    if t.get("init_from") and ckpts is None:  # resuming restores this run's own weights
+        source = warm_start.load_init_from(str(t.init_from))
+        variables, copied = warm_start.warm_start(variables, source, str(t.init_from))
+        if main:
+            warm_start.describe(str(t.init_from), copied, variables)
     # The workdir is written only now, so a config the data refuses leaves nothing behind.
     if ckpts is None:
         ckpts = Checkpoints(workdir, config)
     if main:
         write_config(workdir, config)
-    init_key, step_key = jax.random.split(jax.random.PRNGKey(int(config.seed)))
-    variables = init_variables(model, init_key, config.data.image_size, config.data.num_points)
     state = create_train_state(model, variables, make_optimizer(t, total_steps))
     best_f1, last_val = -1.0, {}
     restored, meta = ckpts.restore(state)

@@ -7,6 +7,8 @@ misspelt optimiser, a negative radius) should cost seconds instead.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import jax
 
 from lcpr_jax.data.mining import check_mining
@@ -43,6 +45,18 @@ def _check_steps(train_config) -> None:
         )
 
 
+def check_init_from(spec) -> None:
+    """ConfigError when `train.init_from` names no folder (its checkpoint is read later,
+    with the data open, and refused there in one sentence when damaged)."""
+    if not isinstance(spec, str):
+        raise ConfigError(f"train.init_from={spec!r}: expected the path of a training workdir")
+    if spec and not Path(spec).is_dir():
+        raise ConfigError(
+            f"train.init_from={spec}: no such folder, expected a training workdir (its best "
+            "checkpoint) or a step folder such as runs/x/best/200"
+        )
+
+
 def check_before_data(config) -> str:
     """ConfigError (one sentence naming the key) for whatever in `config` would fail once
     training started: steps, optimiser, loss, batches, mining, driver, validation, and
@@ -56,4 +70,5 @@ def check_before_data(config) -> str:
     driver_kind(t.driver, int(t.batch_size))
     check_eval_settings(config.eval)  # validation reads the eval section too
     check_inputs_fit(build_model(config.model), config.model, config.data)
+    check_init_from(t.get("init_from", ""))
     return mining
