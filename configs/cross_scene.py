@@ -106,6 +106,7 @@ def get_config(variant: str = ""):
     d.augment_point_dropout = 0.1
     d.augment_point_jitter = 0.02
     config.eval.scan_context = True
+    config.eval.tiny_images = True  # the camera's training-free row, beside Scan Context
     # "+ verification" rows for LCPR and Scan Context (issue 16's targets are on this table);
     # registering the top 3 of the ~960 evaluation queries costs a few minutes.
     config.eval.verify_top_k = 3 if size != "tiny" else 0

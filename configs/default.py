@@ -437,6 +437,7 @@ def _eval_config() -> ml_collections.ConfigDict:
     e.min_gap = 50
     e.batch_size = 16
     e.scan_context = True  # add the training-free Scan Context row
+    e.tiny_images = False  # add the training-free camera row (lcpr_jax/handcrafted/tiny_images.py)
     e.tsne = False
     # Loop closures for a pose graph (lcpr_jax/evaluation/verify.py, sequence.py): rows
     # "+ verification" register each query's top verify_top_k candidates (0: off) and accept

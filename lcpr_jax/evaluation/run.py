@@ -29,6 +29,7 @@ from lcpr_jax.retrieval.whitening import WHITENED_ROW, WHITENING_FILE
 
 BRANCH_LABELS = {"image": "image branch", "points": "point branch", "fusion": "fusion branch"}
 SCAN_CONTEXT = "Scan Context"
+TINY_IMAGES = "tiny images"
 
 
 def _network_forward(model, with_branches: bool):
@@ -436,6 +437,12 @@ def evaluate(
     if scan_context:
         _say("Scan Context", progress)
         scores[SCAN_CONTEXT] = _score_scan_context(caches, sets, protocol, e)
+    if e.get("tiny_images", False) and not any(c.lidar_only for c in caches.values()):
+        from lcpr_jax.handcrafted import tiny_images
+
+        _say("tiny images", progress)
+        descs_tiny = {n: tiny_images.describe_many(c.images) for n, c in caches.items()}
+        scores[TINY_IMAGES] = score_sets(descs_tiny, caches, sets, protocol, e)
     if e.get("verify_top_k", 0) > 0 or e.get("sequence_length", 0) > 1:
         from lcpr_jax.evaluation.loop_rows import add_rows  # "+ verification", "+ sequence"
 

@@ -22,6 +22,7 @@ PRIMARY = "LCPR"
 # evaluate()'s row of a network's descriptor PCA-whitened (retrieval/whitening.py).
 WHITENED = PRIMARY + WHITENED_ROW
 SCAN_CONTEXT = "Scan Context"
+TINY_IMAGES = "tiny images"
 UNTRAINED = "untrained"
 # Rows of LCPR's own checkpoint (row_name of "LCPR image branch" etc.).
 OWN_BRANCHES = ("image branch", "point branch", "fusion branch")
@@ -226,9 +227,9 @@ def shortfalls(bench: dict) -> list[str]:
 
 
 def learned_baselines(bench: dict) -> list[str]:
-    """Rows trained on their own (not LCPR's branches, the untrained network, Scan Context
-    or post-processing rows)."""
-    skip = {*OWN_BRANCHES, UNTRAINED, SCAN_CONTEXT}
+    """Rows trained on their own (not LCPR's branches, the untrained network, the
+    handcrafted rows or post-processing rows)."""
+    skip = {*OWN_BRANCHES, UNTRAINED, SCAN_CONTEXT, TINY_IMAGES}
     return [r for r in _rivals(bench["methods"]) if r not in skip]
 
 

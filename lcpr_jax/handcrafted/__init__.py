@@ -1,2 +1,3 @@
 """Handcrafted (training-free) place descriptors, evaluated through the same protocols as the
-network: Scan Context. The learned baselines are in `lcpr_jax.models.baselines`."""
+network: Scan Context (LiDAR) and tiny images (camera). The learned baselines are in
+`lcpr_jax.models.baselines`."""

@@ -169,6 +169,7 @@ def test_evaluate_cli_missing_checkpoint_exits_2(tmp_path):
 def test_evaluate_split_protocol_with_database_and_query_sequences(tmp_path):
     config = get_config("tiny")
     config.model.branches = ("points",)
+    config.eval.tiny_images = True
     db = _tiny_cache(tmp_path / "a", config)
     query = _tiny_cache(tmp_path / "b", config)  # the same places again (same seed)
     results = evaluate(
@@ -182,9 +183,11 @@ def test_evaluate_split_protocol_with_database_and_query_sequences(tmp_path):
         model=ToyNet(),
     )
     assert results["sequences"] == ["01"] and results["database"] == {"01": ["00"]}
-    assert list(results["methods"]) == ["LCPR (untrained)", "Scan Context"]
+    assert list(results["methods"]) == ["LCPR (untrained)", "Scan Context", "tiny images"]
     sc = results["methods"]["Scan Context"]["01"]
     assert sc["num_queries"] == sc["num_revisits"] == 64 and sc["recall_at"]["1"] > 0.9
+    # The images are the same places' patterns with a little noise: a camera row finds them.
+    assert results["methods"]["tiny images"]["01"]["recall_at"]["1"] > 0.9
 
 
 def test_whitening_row_file_and_what_the_loop_detector_reads(tmp_path):
