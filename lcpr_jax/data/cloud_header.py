@@ -1,11 +1,13 @@
-"""The point count a .pcd or .ply header claims, checked against the file's body before
-Open3D reads it.
+"""A .pcd or .ply header checked before Open3D reads the file: its point count against
+what the body holds, and (.pcd) its lines' order and presence.
 
 Open3D allocates the points its header claims and, when the body holds fewer (a
 truncated file, a damaged count), prints a warning and returns the cloud anyway: the
 missing points are uninitialised memory (values near 0, at the sensor), and a damaged
-count of 300 million allocates 7 GB first. So the count is checked here, against the
-lines or bytes the body can hold, and a short body is one DataError naming the file.
+count of 300 million allocates 7 GB first. A .pcd header out of the format's order, or
+without its sizes or count, it reads from uninitialised values: the same file gave no
+points, or 167 or 342 million, from one read to the next. Each is one DataError naming
+the file here.
 """
 
 from __future__ import annotations
@@ -44,8 +46,9 @@ PLY_TYPE_BYTES = {
 
 
 def check_cloud_header(path: Path) -> None:
-    """DataError when `path` (.pcd or .ply) claims more points than its body holds; a
-    header this cannot read is left to Open3D (an unreadable file comes back empty)."""
+    """DataError when `path` (.pcd or .ply) claims more points than its body holds, or
+    (.pcd) has its header lines out of order or lacks SIZE, TYPE or a count; a header
+    whose end is not found is left to Open3D (an unreadable file comes back empty)."""
     with open(path, "rb") as f:
         head = f.read(MAX_HEADER_BYTES)
     if path.suffix.lower() == ".pcd":
