@@ -13,13 +13,22 @@ from lcpr_jax.config_file import dotted_value, load_config, override_key
 from lcpr_jax.errors import ConfigError, LcprError
 
 
-def _config_file(argv) -> str:
+def _config_span(argv) -> slice | None:
+    """Where `argv` names the config file: `--config=F` (one argument) or `--config F`
+    (two); None when it does not."""
     for i, arg in enumerate(argv):
         if arg.startswith("--config="):
-            return arg.split("=", 1)[1]
+            return slice(i, i + 1)
         if arg == "--config" and i + 1 < len(argv):
-            return argv[i + 1]
-    return "configs/default.py"
+            return slice(i, i + 2)
+    return None
+
+
+def _config_file(argv) -> str:
+    span = _config_span(argv)
+    if span is None:
+        return "configs/default.py"
+    return argv[span.stop - 1].removeprefix("--config=")
 
 
 def _override_naming(argv, key: str) -> str | None:
@@ -185,12 +194,10 @@ def config_file_first(argv: list[str]) -> list[str]:
     """`argv` with `--config=F` (or `--config F`) moved before every other argument:
     config_flags refuses a `--config.K=V` override that comes before the file it
     overrides, where a user writes flags in any order."""
-    for i, arg in enumerate(argv):
-        if arg.startswith("--config="):
-            return [arg, *argv[:i], *argv[i + 1 :]]
-        if arg == "--config" and i + 1 < len(argv):
-            return [arg, argv[i + 1], *argv[:i], *argv[i + 2 :]]
-    return argv
+    span = _config_span(argv)
+    if span is None:
+        return argv
+    return [*argv[span], *argv[: span.start], *argv[span.stop :]]
 
 
 def refuse_arguments(argv) -> None:
