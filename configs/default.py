@@ -408,6 +408,9 @@ def _train_config(size: str) -> ml_collections.ConfigDict:
     # A run (workdir: its best checkpoint; or a step folder) whose modules of the same
     # shapes start this one's weights (lcpr_jax/train/warm_start.py); "" initialises all.
     t.init_from = ""
+    # Learning-rate multipliers of top-level modules (lcpr_jax/train/module_lr.py), e.g.
+    # "image_*:0.1" (a tenth), "image_*:0" (frozen weights); "" trains every module alike.
+    t.lr_scales = ""
     # auto: jit on one device, shard_map over a 1-D mesh "data" on several; or single | pmap.
     t.driver = "auto"
     if size == "tiny":

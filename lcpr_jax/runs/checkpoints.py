@@ -26,7 +26,10 @@ from lcpr_jax.runs.config_store import config_fingerprint, jsonable, read_config
 LATEST_DIR = "checkpoints"
 BEST_DIR = "best"
 # A fingerprint without one of these keys means the value runs saved before it trained.
-_FINGERPRINT_DEFAULTS = {f"model.{key}": value for key, value in KEYS_ADDED_LATER.items()}
+_FINGERPRINT_DEFAULTS = {
+    **{f"model.{key}": value for key, value in KEYS_ADDED_LATER.items()},
+    "train.lr_scales": "",
+}
 _TMP_MARK = ".orbax-checkpoint-tmp"
 
 

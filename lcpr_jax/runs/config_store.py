@@ -19,7 +19,14 @@ _DEFAULT_RECIPE = Path(__file__).resolve().parents[2] / "configs" / "default.py"
 
 # Config values a checkpoint cannot survive a change of: they fix the shapes of the
 # parameters and optimiser state, or what the saved data iterator position means.
-_COMPAT_TRAIN_KEYS = ("optimizer", "batch_size", "momentum", "weight_decay", "schedule")
+_COMPAT_TRAIN_KEYS = (
+    "optimizer",
+    "batch_size",
+    "momentum",
+    "weight_decay",
+    "schedule",
+    "lr_scales",
+)
 _COMPAT_DATA_KEYS = ("image_size", "num_points", "num_negatives", "train_sequences")
 
 
@@ -43,7 +50,9 @@ def config_fingerprint(config) -> dict:
     """Flat {"model.token_dim": 64, ...} of the values a resumed run must share."""
     d = config.to_dict()
     flat = {f"model.{k}": v for k, v in _flatten(d["model"]).items()}
-    flat.update({f"train.{k}": d["train"].get(k) for k in _COMPAT_TRAIN_KEYS})
+    # A key the config lacks (saved by an earlier release) is left out, so the defaults of
+    # runs/checkpoints.py stand for it on both sides of the comparison.
+    flat.update({f"train.{k}": d["train"][k] for k in _COMPAT_TRAIN_KEYS if k in d["train"]})
     flat.update({f"data.{k}": d["data"].get(k) for k in _COMPAT_DATA_KEYS})
     flat["seed"] = d.get("seed")
     return jsonable(flat)

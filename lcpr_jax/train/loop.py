@@ -27,6 +27,7 @@ from lcpr_jax.runs.config_store import write_config
 from lcpr_jax.train import warm_start
 from lcpr_jax.train.devices import make_driver
 from lcpr_jax.train.metrics_log import MetricsLog
+from lcpr_jax.train.module_lr import describe_scales, with_module_scales
 from lcpr_jax.train.preflight import check_before_data
 from lcpr_jax.train.state import create_train_state, init_variables, make_optimizer, make_schedule
 from lcpr_jax.train.steps import make_train_step
@@ -208,12 +209,16 @@ def train_and_evaluate(config, workdir: str | os.PathLike, *, train_caches=None,
         variables, copied = warm_start.warm_start(variables, source, str(t.init_from))
         if main:
             warm_start.describe(str(t.init_from), copied, variables)
+    lr_scales = t.get("lr_scales", "")
+    tx = with_module_scales(make_optimizer(t, total_steps), lr_scales, variables["params"])
+    if main and lr_scales:
+        describe_scales(lr_scales, variables["params"])
     # The workdir is written only now, so a config the data refuses leaves nothing behind.
     if ckpts is None:
         ckpts = Checkpoints(workdir, config)
     if main:
         write_config(workdir, config)
-    state = create_train_state(model, variables, make_optimizer(t, total_steps))
+    state = create_train_state(model, variables, tx)
     best_f1, last_val = -1.0, {}
     restored, meta = ckpts.restore(state)
     if restored is not None:

@@ -18,6 +18,7 @@ from lcpr_jax.models import build_model
 from lcpr_jax.models.input_fit import check_inputs_fit
 from lcpr_jax.retrieval.eval_settings import check_eval_settings
 from lcpr_jax.train.devices import driver_kind
+from lcpr_jax.train.module_lr import parse_lr_scales
 from lcpr_jax.train.state import check_optimizer_config
 from lcpr_jax.train.steps import check_step_config
 
@@ -71,4 +72,5 @@ def check_before_data(config) -> str:
     check_eval_settings(config.eval)  # validation reads the eval section too
     check_inputs_fit(build_model(config.model), config.model, config.data)
     check_init_from(t.get("init_from", ""))
+    parse_lr_scales(t.get("lr_scales", ""))  # its module names once the model is initialised
     return mining

@@ -62,14 +62,17 @@ def test_a_missing_folder_is_refused_before_the_data():
         check_before_data(config)
 
 
-def test_training_starts_from_the_runs_weights(tmp_path, monkeypatch, capsys):
+def test_training_starts_from_the_runs_weights_at_its_scales(tmp_path, monkeypatch, capsys):
     """train_and_evaluate hands the optimiser the other run's image modules (its saved
-    weights are zeros, where a fresh initialisation is not)."""
+    weights are zeros, where a fresh initialisation is not), and an optimiser with
+    `train.lr_scales` for the model's own modules (the frozen image branch's update is
+    zero, the others' not); the recipe of an image branch trained first, then frozen."""
     source_config = tiny_config()
     source_config.model = default.get_config("tiny+image_only").model
     _save_run(tmp_path / "image_run", source_config)
     config = tiny_config(max_steps=1)
     config.train.init_from = str(tmp_path / "image_run")
+    config.train.lr_scales = "image_*:0"
     caches = [write_tiny_cache(tmp_path / "cache", n, config, seed=i) for i, n in enumerate("ab")]
 
     class Captured(Exception):
@@ -79,6 +82,10 @@ def test_training_starts_from_the_runs_weights(tmp_path, monkeypatch, capsys):
 
     def capture(model, variables, tx):
         seen.update(variables)
+        params = variables["params"]
+        ones = jax.tree.map(np.ones_like, params)
+        updates, _ = tx.update(ones, tx.init(params), params)
+        seen["moved"] = [n for n in params if any(np.any(u) for u in jax.tree.leaves(updates[n]))]
         raise Captured
 
     monkeypatch.setattr(loop, "create_train_state", capture)
@@ -91,3 +98,5 @@ def test_training_starts_from_the_runs_weights(tmp_path, monkeypatch, capsys):
     assert any(np.any(leaf) for leaf in jax.tree.leaves(seen["params"]["point_embed"]))
     note = capsys.readouterr().err
     assert "copied image_embed, image_encoder, image_vlad; freshly initialised: fusion" in note
+    assert seen["moved"] == sorted(set(seen["params"]) - set(IMAGE_MODULES))
+    assert "learning rate image_embed x0, image_encoder x0, image_vlad x0" in note

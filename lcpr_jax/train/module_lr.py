@@ -1,0 +1,83 @@
+"""`train.lr_scales`: a learning-rate multiplier for some of the model's top-level modules.
+
+"image_*:0.1" trains the image branch (`image_embed`, `image_encoder`, `image_vlad`) at a
+tenth of the learning rate, "image_*:0" freezes its weights: what a fine-tuning recipe does
+with a branch started from another run (`train.init_from`) so that the joint training does
+not wear it down. The multiplier scales the optimiser's whole update of the module, its
+weight decay too; BatchNorm statistics are not weights and still follow the data.
+"""
+
+from __future__ import annotations
+
+import fnmatch
+import math
+import sys
+
+import jax
+import optax
+
+from lcpr_jax.errors import ConfigError
+
+_EXAMPLE = 'expected "pattern:scale" pairs separated by commas, e.g. "image_*:0.1"'
+
+
+def parse_lr_scales(spec: str) -> tuple[tuple[str, float], ...]:
+    """(pattern, scale) pairs of `train.lr_scales`; "" gives none. ConfigError naming the
+    value when a pair is malformed or a scale is not a finite number >= 0."""
+    pairs = []
+    for item in (p.strip() for p in str(spec or "").split(",")):
+        if not item:
+            continue
+        pattern, sep, value = item.rpartition(":")
+        try:
+            scale = float(value)
+        except ValueError:
+            scale = math.nan
+        if not sep or not pattern.strip() or not (math.isfinite(scale) and scale >= 0):
+            raise ConfigError(f"train.lr_scales={spec!r}: {item!r} is not valid, {_EXAMPLE}")
+        pairs.append((pattern.strip(), scale))
+    return tuple(pairs)
+
+
+def module_scales(spec: str, module_names) -> dict[str, float]:
+    """{module: scale} for the modules `spec` names (the last matching pattern wins);
+    ConfigError when a pattern matches none of `module_names`."""
+    names = sorted(module_names)
+    scales = {}
+    for pattern, scale in parse_lr_scales(spec):
+        matched = fnmatch.filter(names, pattern)
+        if not matched:
+            raise ConfigError(
+                f"train.lr_scales={spec!r}: {pattern!r} names no module of this model "
+                f"(its modules: {', '.join(names)})"
+            )
+        scales.update(dict.fromkeys(matched, scale))
+    return {name: s for name, s in scales.items() if s != 1.0}
+
+
+def scale_module_updates(scales: dict[str, float]) -> optax.GradientTransformation:
+    """Multiplies the updates of each top-level module in `scales` by its scale."""
+
+    def update(updates, state, params=None):
+        del params
+
+        def scaled(path, u):
+            return u * scales[path[0].key] if path[0].key in scales else u
+
+        return jax.tree_util.tree_map_with_path(scaled, updates), state
+
+    return optax.GradientTransformation(lambda params: optax.EmptyState(), update)
+
+
+def with_module_scales(tx: optax.GradientTransformation, spec: str, params):
+    """`tx` followed by `train.lr_scales`' multipliers for `params`' top-level modules;
+    `tx` itself when none differs from 1 (so checkpoints of runs without it keep their
+    optimiser-state layout)."""
+    scales = module_scales(spec, params.keys())
+    return optax.chain(tx, scale_module_updates(scales)) if scales else tx
+
+
+def describe_scales(spec: str, params) -> None:
+    scales = module_scales(spec, params.keys())
+    listed = ", ".join(f"{name} x{scale:g}" for name, scale in sorted(scales.items()))
+    print(f"train.lr_scales {spec}: learning rate {listed or 'unchanged'}", file=sys.stderr)
