@@ -9,6 +9,7 @@ import numpy as np
 
 from lcpr_jax.errors import ConfigError
 from lcpr_jax.evaluation import sequence, verify
+from lcpr_jax.evaluation.row_names import SCAN_CONTEXT, SEQUENCE, VERIFICATION
 from lcpr_jax.evaluation.verified_search import (
     ScanIndex,
     VerifiedResult,
@@ -17,9 +18,6 @@ from lcpr_jax.evaluation.verified_search import (
 )
 from lcpr_jax.retrieval import metrics
 from lcpr_jax.retrieval.search import Neighbours, loop_top_k, top_k
-
-VERIFICATION = " + verification"
-SEQUENCE = " + sequence"
 
 
 def _concat(per_seq: dict, names) -> np.ndarray:
@@ -149,8 +147,8 @@ def add_rows(
             for s in sets
         }
         if sc_descs is not None:
-            _say(f"Scan Context{VERIFICATION}", progress)
-            scores["Scan Context" + VERIFICATION] = {
+            _say(f"{SCAN_CONTEXT}{VERIFICATION}", progress)
+            scores[SCAN_CONTEXT + VERIFICATION] = {
                 s.name: _verified(
                     _scan_context_search(sc_descs, s, protocol, e), caches, scans, s, protocol, e
                 )
@@ -171,7 +169,7 @@ def add_rows(
                     _concat(sc_descs, q_names), _concat(sc_descs, db_names)
                 )
 
-            scores["Scan Context" + SEQUENCE] = {
+            scores[SCAN_CONTEXT + SEQUENCE] = {
                 s.name: _sequence(sc_matrix, caches, s, protocol, e) for s in sets
             }
 

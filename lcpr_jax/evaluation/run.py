@@ -16,6 +16,7 @@ import numpy as np
 from lcpr_jax.errors import DataError
 from lcpr_jax.evaluation import plots, report
 from lcpr_jax.evaluation.plan import EvalSet, eval_sets, needed_sequences, same_inputs
+from lcpr_jax.evaluation.row_names import BRANCH_LABELS, SCAN_CONTEXT, TINY_IMAGES, UNTRAINED
 from lcpr_jax.evaluation.scoring import score_sets
 from lcpr_jax.evaluation.whitening_choice import (
     choose_power,
@@ -26,10 +27,6 @@ from lcpr_jax.evaluation.whitening_choice import (
 from lcpr_jax.retrieval import metrics
 from lcpr_jax.retrieval.eval_settings import check_eval_settings, check_loop_length
 from lcpr_jax.retrieval.whitening import WHITENED_ROW, WHITENING_FILE
-
-BRANCH_LABELS = {"image": "image branch", "points": "point branch", "fusion": "fusion branch"}
-SCAN_CONTEXT = "Scan Context"
-TINY_IMAGES = "tiny images"
 
 
 def _network_forward(model, with_branches: bool):
@@ -323,7 +320,7 @@ def evaluate(
     forward = _network_forward(model, with_branches)
     scores: dict[str, dict] = {}
     base = _method_name(config.model)
-    suffix = "" if checkpoint != "none" else " (untrained)"
+    suffix = "" if checkpoint != "none" else f" ({UNTRAINED})"
 
     # Checkpoints first: a missing one is reported before any data is generated or cached.
     if checkpoint != "none":
@@ -352,7 +349,7 @@ def evaluate(
     extra_draws = open_draws(config.data, needed, draws)
     untrained = random_variables(model, config.data, int(config.seed))
     if checkpoint == "none":
-        variables, primary = untrained, f"{base} (untrained)"
+        variables, primary = untrained, f"{base} ({UNTRAINED})"
     drawn = f" ({draws} draws of the points)" if draws > 1 else ""
     _say(f"embedding {', '.join(needed)} with {primary}{drawn}", progress)
     descs = _embed_all(forward, variables, caches, config.data, e.batch_size, progress, extra_draws)
@@ -408,7 +405,7 @@ def evaluate(
             forward, untrained, caches, config.data, e.batch_size, progress, extra_draws
         )
         per_seq = {n: d["full"] for n, d in raw.items()}
-        scores[f"{base} (untrained)"] = score_sets(per_seq, caches, sets, protocol, e)
+        scores[f"{base} ({UNTRAINED})"] = score_sets(per_seq, caches, sets, protocol, e)
 
     for run_dir, which, run_config, run_variables in run_vars:
         label = _run_label(run_config, run_dir, scores, which)
@@ -435,12 +432,12 @@ def evaluate(
         add_row(label, "full", run_white.get(label), run_descs, run_caches)
 
     if scan_context:
-        _say("Scan Context", progress)
+        _say(SCAN_CONTEXT, progress)
         scores[SCAN_CONTEXT] = _score_scan_context(caches, sets, protocol, e)
     if e.get("tiny_images", False) and not any(c.lidar_only for c in caches.values()):
         from lcpr_jax.handcrafted import tiny_images
 
-        _say("tiny images", progress)
+        _say(TINY_IMAGES, progress)
         descs_tiny = {n: tiny_images.describe_many(c.images) for n, c in caches.items()}
         scores[TINY_IMAGES] = score_sets(descs_tiny, caches, sets, protocol, e)
     if e.get("verify_top_k", 0) > 0 or e.get("sequence_length", 0) > 1:

@@ -16,16 +16,14 @@ import numpy as np
 
 from lcpr_jax.errors import ConfigError
 from lcpr_jax.evaluation.report import whitening_lines
+from lcpr_jax.evaluation.row_names import BRANCH_LABELS, SCAN_CONTEXT, TINY_IMAGES, UNTRAINED
 from lcpr_jax.retrieval.whitening import WHITENED_ROW
 
 PRIMARY = "LCPR"
 # evaluate()'s row of a network's descriptor PCA-whitened (retrieval/whitening.py).
 WHITENED = PRIMARY + WHITENED_ROW
-SCAN_CONTEXT = "Scan Context"
-TINY_IMAGES = "tiny images"
-UNTRAINED = "untrained"
 # Rows of LCPR's own checkpoint (row_name of "LCPR image branch" etc.).
-OWN_BRANCHES = ("image branch", "point branch", "fusion branch")
+OWN_BRANCHES = tuple(BRANCH_LABELS.values())
 METRICS = ("max_f1", "recall_at_100_precision", "recall@1")
 EPS = 1e-9  # means equal up to rounding count as equal ("at least")
 
