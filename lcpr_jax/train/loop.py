@@ -27,7 +27,7 @@ from lcpr_jax.runs.config_store import write_config
 from lcpr_jax.train import warm_start
 from lcpr_jax.train.devices import make_driver
 from lcpr_jax.train.metrics_log import MetricsLog
-from lcpr_jax.train.module_lr import describe_scales, with_module_scales
+from lcpr_jax.train.module_lr import describe_scales, module_scales, with_module_scales
 from lcpr_jax.train.preflight import check_before_data
 from lcpr_jax.train.state import create_train_state, init_variables, make_optimizer, make_schedule
 from lcpr_jax.train.steps import make_train_step
@@ -210,9 +210,10 @@ def train_and_evaluate(config, workdir: str | os.PathLike, *, train_caches=None,
         if main:
             warm_start.describe(str(t.init_from), copied, variables)
     lr_scales = t.get("lr_scales", "")
-    tx = with_module_scales(make_optimizer(t, total_steps), lr_scales, variables["params"])
+    scales = module_scales(lr_scales, variables["params"].keys())
+    tx = with_module_scales(make_optimizer(t, total_steps), scales)
     if main and lr_scales:
-        describe_scales(lr_scales, variables["params"])
+        describe_scales(lr_scales, scales)
     # The workdir is written only now, so a config the data refuses leaves nothing behind.
     if ckpts is None:
         ckpts = Checkpoints(workdir, config)

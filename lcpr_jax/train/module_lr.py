@@ -69,15 +69,12 @@ def scale_module_updates(scales: dict[str, float]) -> optax.GradientTransformati
     return optax.GradientTransformation(lambda params: optax.EmptyState(), update)
 
 
-def with_module_scales(tx: optax.GradientTransformation, spec: str, params):
-    """`tx` followed by `train.lr_scales`' multipliers for `params`' top-level modules;
-    `tx` itself when none differs from 1 (so checkpoints of runs without it keep their
-    optimiser-state layout)."""
-    scales = module_scales(spec, params.keys())
+def with_module_scales(tx: optax.GradientTransformation, scales: dict[str, float]):
+    """`tx` followed by `scales`' multipliers (`module_scales`); `tx` itself when there are
+    none (so checkpoints of runs without them keep their optimiser-state layout)."""
     return optax.chain(tx, scale_module_updates(scales)) if scales else tx
 
 
-def describe_scales(spec: str, params) -> None:
-    scales = module_scales(spec, params.keys())
+def describe_scales(spec: str, scales: dict[str, float]) -> None:
     listed = ", ".join(f"{name} x{scale:g}" for name, scale in sorted(scales.items()))
     print(f"train.lr_scales {spec}: learning rate {listed or 'unchanged'}", file=sys.stderr)

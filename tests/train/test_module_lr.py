@@ -31,7 +31,7 @@ def test_frozen_modules_stay_and_scaled_ones_take_a_fraction_of_each_step():
     """adamw with weight decay, so a frozen module would move even with zero gradients."""
     config = tiny_config(optimizer="adamw", weight_decay=0.1, learning_rate=0.01)
     base = make_optimizer(config.train, 10)
-    scaled = with_module_scales(base, "image_*:0, point_vlad:0.5", PARAMS)
+    scaled = with_module_scales(base, module_scales("image_*:0, point_vlad:0.5", PARAMS))
     rng = np.random.default_rng(0)
     grads = jax.tree.map(lambda p: rng.normal(size=p.shape), PARAMS)
     p, base_state, scaled_state = PARAMS, base.init(PARAMS), scaled.init(PARAMS)
@@ -49,8 +49,8 @@ def test_frozen_modules_stay_and_scaled_ones_take_a_fraction_of_each_step():
 
 def test_no_scale_but_one_leaves_the_optimiser_as_it_was():
     base = make_optimizer(tiny_config().train, 10)
-    assert with_module_scales(base, "", PARAMS) is base
-    assert with_module_scales(base, "point_*:1", PARAMS) is base
+    assert with_module_scales(base, module_scales("", PARAMS)) is base
+    assert with_module_scales(base, module_scales("point_*:1", PARAMS)) is base
 
 
 def test_the_last_matching_pattern_wins():
