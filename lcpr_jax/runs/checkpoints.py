@@ -22,6 +22,7 @@ import orbax.checkpoint as ocp
 from lcpr_jax.errors import CheckpointError
 from lcpr_jax.models.added_keys import KEYS_ADDED_LATER
 from lcpr_jax.runs.config_store import config_fingerprint, jsonable, read_config
+from lcpr_jax.train.module_lr import canonical_lr_scales
 
 LATEST_DIR = "checkpoints"
 BEST_DIR = "best"
@@ -54,6 +55,14 @@ def _check_entries(directory: Path) -> None:
             f"checkpoint folder {directory} holds {odd[:3]}, which are not Orbax step folders; "
             "it is corrupt or not a checkpoint folder (use another --workdir)"
         )
+
+
+def _comparable(fingerprint: dict) -> dict:
+    """`fingerprint` with the defaults of keys added later, its scales spelled one way
+    (checkpoints of earlier releases saved `train.lr_scales` as typed)."""
+    out = {**_FINGERPRINT_DEFAULTS, **fingerprint}
+    out["train.lr_scales"] = canonical_lr_scales(out["train.lr_scales"])
+    return out
 
 
 class Checkpoints:
@@ -101,8 +110,8 @@ class Checkpoints:
             return None
         path = self.workdir / LATEST_DIR / str(step)
         meta = _restore_meta(self.latest, step, path)
-        saved = {**_FINGERPRINT_DEFAULTS, **meta.get("fingerprint", {})}
-        mine = {**_FINGERPRINT_DEFAULTS, **self.fingerprint}
+        saved = _comparable(meta.get("fingerprint", {}))
+        mine = _comparable(self.fingerprint)
         diff = sorted(k for k in set(saved) | set(mine) if saved.get(k) != mine.get(k))
         if diff:
             key = diff[0]

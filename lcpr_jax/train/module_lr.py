@@ -39,6 +39,12 @@ def parse_lr_scales(spec: str) -> tuple[tuple[str, float], ...]:
     return tuple(pairs)
 
 
+def canonical_lr_scales(spec: str) -> str:
+    """`spec` spelled one way ("image_*: 0.10" -> "image_*:0.1"), so that a resumed run is
+    compared by its scales, not by how they were typed."""
+    return ",".join(f"{pattern}:{scale:.12g}" for pattern, scale in parse_lr_scales(spec))
+
+
 def module_scales(spec: str, module_names) -> dict[str, float]:
     """{module: scale} for the modules `spec` names (the last matching pattern wins);
     ConfigError when a pattern matches none of `module_names`."""

@@ -82,6 +82,8 @@ def test_resuming_with_other_scales_is_refused(tmp_path):
     _saved_run(tmp_path, saved)
     with pytest.raises(CheckpointError, match=r"train.lr_scales='image_\*:0' but this config"):
         Checkpoints(tmp_path, tiny_config()).check_compatible()
+    # The same scales typed another way are the same recipe.
+    assert Checkpoints(tmp_path, tiny_config(lr_scales=" image_*: 0.0 ")).check_compatible()
     old = tiny_config()
     del old.train["lr_scales"]  # as runs of earlier releases saved their config
     _saved_run(tmp_path / "old", old)
