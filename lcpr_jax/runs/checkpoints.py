@@ -22,7 +22,7 @@ import orbax.checkpoint as ocp
 from lcpr_jax.errors import CheckpointError
 from lcpr_jax.models.added_keys import KEYS_ADDED_LATER
 from lcpr_jax.runs.config_store import config_fingerprint, jsonable, read_config
-from lcpr_jax.train.module_lr import canonical_lr_scales
+from lcpr_jax.lr_scales_spec import canonical_lr_scales
 
 LATEST_DIR = "checkpoints"
 BEST_DIR = "best"

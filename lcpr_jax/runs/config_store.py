@@ -11,7 +11,7 @@ from pathlib import Path
 import ml_collections
 
 from lcpr_jax.errors import CheckpointError
-from lcpr_jax.train.module_lr import canonical_lr_scales
+from lcpr_jax.lr_scales_spec import canonical_lr_scales
 
 CONFIG_FILE = "config.json"
 # The recipes of a source checkout (pip install -e), beside the package: what a saved

@@ -10,39 +10,13 @@ weight decay too; BatchNorm statistics are not weights and still follow the data
 from __future__ import annotations
 
 import fnmatch
-import math
 import sys
 
 import jax
 import optax
 
 from lcpr_jax.errors import ConfigError
-
-_EXAMPLE = 'expected "pattern:scale" pairs separated by commas, e.g. "image_*:0.1"'
-
-
-def parse_lr_scales(spec: str) -> tuple[tuple[str, float], ...]:
-    """(pattern, scale) pairs of `train.lr_scales`; "" gives none. ConfigError naming the
-    value when a pair is malformed or a scale is not a finite number >= 0."""
-    pairs = []
-    for item in (p.strip() for p in str(spec or "").split(",")):
-        if not item:
-            continue
-        pattern, sep, value = item.rpartition(":")
-        try:
-            scale = float(value)
-        except ValueError:
-            scale = math.nan
-        if not sep or not pattern.strip() or not (math.isfinite(scale) and scale >= 0):
-            raise ConfigError(f"train.lr_scales={spec!r}: {item!r} is not valid, {_EXAMPLE}")
-        pairs.append((pattern.strip(), scale))
-    return tuple(pairs)
-
-
-def canonical_lr_scales(spec: str) -> str:
-    """`spec` spelled one way ("image_*: 0.10" -> "image_*:0.1"), so that a resumed run is
-    compared by its scales, not by how they were typed."""
-    return ",".join(f"{pattern}:{scale:.12g}" for pattern, scale in parse_lr_scales(spec))
+from lcpr_jax.lr_scales_spec import parse_lr_scales
 
 
 def module_scales(spec: str, module_names) -> dict[str, float]:

@@ -14,11 +14,11 @@ import jax
 from lcpr_jax.data.mining import check_mining
 from lcpr_jax.data.tuples import check_batch_settings
 from lcpr_jax.errors import ConfigError
+from lcpr_jax.lr_scales_spec import parse_lr_scales
 from lcpr_jax.models import build_model
 from lcpr_jax.models.input_fit import check_inputs_fit
 from lcpr_jax.retrieval.eval_settings import check_eval_settings
 from lcpr_jax.train.devices import driver_kind
-from lcpr_jax.train.module_lr import parse_lr_scales
 from lcpr_jax.train.state import check_optimizer_config
 from lcpr_jax.train.steps import check_step_config
 
