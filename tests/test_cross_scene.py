@@ -202,9 +202,10 @@ def test_markdown_shows_mean_and_spread_the_rule_and_the_budget():
     table = bt.markdown(bench, recall_columns=("winter",))
     lines = table.splitlines()
     header = next(line for line in lines if line.startswith("| Method | same"))
-    assert header == "| Method | same | winter | winter R@100%P |"
+    assert header == "| Method | same | winter | winter R@100%P | mean |"
     lcpr = next(line for line in lines if line.startswith("| LCPR |"))
-    assert lcpr == "| LCPR | 0.800 ± 0.100 | 0.700 ± 0.050 | 0.000 ± 0.000 |"
+    # The mean is of the columns' max F1 (0.8, 0.7), not of the recall column.
+    assert lcpr == "| LCPR | 0.800 ± 0.100 | 0.700 ± 0.050 | 0.000 ± 0.000 | 0.750 |"
     assert "| Scan Context | **0.990 ± 0.000** |" in table
     assert "| LCPR | 0.700 - 0.900 | 0.650 - 0.750 |" in table
     rule = "behind (a gap larger than the larger std of the two rows) on: same: Scan Context"
@@ -355,6 +356,10 @@ def test_pool_takes_every_town_of_every_run(tmp_path):
     table = (out / "benchmark.md").read_text()
     assert "2 training runs pooled" in table and "| LCPR | 0.750 ± " in table
     assert "s0: Whitened rows: power -0.25 " in table and "s1: Whitened rows: power -0.5 " in table
+    # Each run's mean of the columns beside the pooled one; a row lacking a column has none.
+    assert "| Method | s0 | s1 | pooled |" in table
+    assert "| LCPR | 0.750 | 0.650 | 0.700 |" in table
+    assert "| pointnetvlad | 0.850 | - | - |" in table
     assert json.loads((out / "benchmark.json").read_text())["pooled"] == ["s0", "s1"]
     assert pool_benchmarks.main([str(tmp_path / "missing"), "--out", str(out)]) == 2
 

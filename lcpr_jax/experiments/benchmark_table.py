@@ -304,9 +304,23 @@ def _cell(per_col: dict, col: str, key: str) -> tuple[str, float | None]:
     return f"{v:.3f} ± {c.get(f'{key}_std', 0.0):.3f}", v
 
 
+def _bold_if(text: str, bold: bool) -> str:
+    return f"**{text}**" if bold else text
+
+
+def column_mean(per_col: dict, columns, key: str = "max_f1") -> float | None:
+    """The mean over `columns` of a row's cell means (`per_col`: {column: cell}), the one
+    number the benchmark's rows are ranked by; None when the row lacks a column or a value."""
+    values = [per_col[c][key] for c in columns if c in per_col]
+    if len(values) != len(columns) or any(math.isnan(v) for v in values):
+        return None
+    return float(np.mean(values))
+
+
 def markdown(bench: dict, recall_columns=(), title: str = "Synthetic cross-scene benchmark") -> str:
     """The table: mean ± std over the towns of max F1 per column, plus recall at 100 %
-    precision for `recall_columns`; a min-max table, the counts, the budget and the note."""
+    precision for `recall_columns`, and the mean of the columns' max F1; a min-max table,
+    the counts, the budget and the note."""
     heads = []
     for col in bench["columns"]:
         heads.append((col, "max_f1", col))
@@ -315,11 +329,13 @@ def markdown(bench: dict, recall_columns=(), title: str = "Synthetic cross-scene
     methods = bench["methods"]
     lines = [
         f"**{title}** (max F1, mean ± std over the evaluation towns of each column; "
-        "R@100%P: recall at 100 % precision)",
+        "R@100%P: recall at 100 % precision; mean: of the columns' max F1)",
         "",
-        "| Method | " + " | ".join(h[2] for h in heads) + " |",
-        "|" + "|".join([":---"] + ["---:"] * len(heads)) + "|",
+        "| Method | " + " | ".join(h[2] for h in heads) + " | mean |",
+        "|" + "|".join([":---"] + ["---:"] * (len(heads) + 1)) + "|",
     ]
+    means = {name: column_mean(per_col, bench["columns"]) for name, per_col in methods.items()}
+    best_mean = max((v for v in means.values() if v is not None), default=None)
     best = {}
     for col, key, _ in heads:
         values = [m[col][key] for m in methods.values() if col in m and not math.isnan(m[col][key])]
@@ -328,8 +344,9 @@ def markdown(bench: dict, recall_columns=(), title: str = "Synthetic cross-scene
         cells = []
         for col, key, _ in heads:
             text, v = _cell(per_col, col, key)
-            bold = v is not None and v == best[(col, key)] and v > 0
-            cells.append(f"**{text}**" if bold else text)
+            cells.append(_bold_if(text, v is not None and v == best[(col, key)] and v > 0))
+        mean = means[name]
+        cells.append("-" if mean is None else _bold_if(f"{mean:.3f}", mean == best_mean))
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     lines += ["", "Min - max over the towns (max F1):", ""]
     lines.append("| Method | " + " | ".join(bench["columns"]) + " |")

@@ -109,7 +109,27 @@ def pooled_benchmark(workdirs, recall_columns=None) -> dict:
     }
     title = f"Synthetic cross-scene benchmark, {len(benches)} training runs pooled"
     bench["table"] = benchmark_table.markdown(bench, tuple(recall), title=title)
+    bench["table"] += "\n" + per_run_means(benches, bench)
     return bench
+
+
+def per_run_means(benches: dict[str, dict], pooled: dict) -> str:
+    """Each row's mean of the columns' max F1 in every run and pooled: how far the training
+    runs (seeds) spread, which the pooled cells' spread mixes with the towns'."""
+    columns = pooled["columns"]
+    lines = [
+        "Mean of the columns' max F1, each run and pooled:",
+        "",
+        "| Method | " + " | ".join(benches) + " | pooled |",
+        "|" + "|".join([":---"] + ["---:"] * (len(benches) + 1)) + "|",
+    ]
+    for name, per_col in pooled["methods"].items():
+        runs = [b["methods"].get(name, {}) for b in benches.values()]
+        values = [benchmark_table.column_mean(cells, columns) for cells in (*runs, per_col)]
+        lines.append(
+            f"| {name} | " + " | ".join("-" if v is None else f"{v:.3f}" for v in values) + " |"
+        )
+    return "\n".join(lines) + "\n"
 
 
 def _is_pooled_output(path: Path) -> bool:
