@@ -20,9 +20,9 @@ import numpy as np
 import orbax.checkpoint as ocp
 
 from lcpr_jax.errors import CheckpointError
+from lcpr_jax.lr_scales_spec import canonical_lr_scales
 from lcpr_jax.models.added_keys import KEYS_ADDED_LATER
 from lcpr_jax.runs.config_store import config_fingerprint, jsonable, read_config
-from lcpr_jax.lr_scales_spec import canonical_lr_scales
 
 LATEST_DIR = "checkpoints"
 BEST_DIR = "best"
@@ -58,8 +58,9 @@ def _check_entries(directory: Path) -> None:
 
 
 def _comparable(fingerprint: dict) -> dict:
-    """`fingerprint` with the defaults of keys added later, its scales spelled one way
-    (checkpoints of earlier releases saved `train.lr_scales` as typed)."""
+    """`fingerprint` with the defaults of keys added later and its scales spelled one way
+    (a fingerprint keeps `train.lr_scales` as typed), so the saved and the resuming one
+    compare by value."""
     out = {**_FINGERPRINT_DEFAULTS, **fingerprint}
     out["train.lr_scales"] = canonical_lr_scales(out["train.lr_scales"])
     return out

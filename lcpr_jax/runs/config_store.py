@@ -11,7 +11,6 @@ from pathlib import Path
 import ml_collections
 
 from lcpr_jax.errors import CheckpointError
-from lcpr_jax.lr_scales_spec import canonical_lr_scales
 
 CONFIG_FILE = "config.json"
 # The recipes of a source checkout (pip install -e), beside the package: what a saved
@@ -54,8 +53,6 @@ def config_fingerprint(config) -> dict:
     # A key the config lacks (saved by an earlier release) is left out, so the defaults of
     # runs/checkpoints.py stand for it on both sides of the comparison.
     flat.update({f"train.{k}": d["train"][k] for k in _COMPAT_TRAIN_KEYS if k in d["train"]})
-    if "train.lr_scales" in flat:
-        flat["train.lr_scales"] = canonical_lr_scales(flat["train.lr_scales"])
     flat.update({f"data.{k}": d["data"].get(k) for k in _COMPAT_DATA_KEYS})
     flat["seed"] = d.get("seed")
     return jsonable(flat)
