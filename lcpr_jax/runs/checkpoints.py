@@ -19,7 +19,7 @@ import jax
 import numpy as np
 import orbax.checkpoint as ocp
 
-from lcpr_jax.errors import CheckpointError
+from lcpr_jax.errors import CheckpointError, ConfigError
 from lcpr_jax.lr_scales_spec import canonical_lr_scales
 from lcpr_jax.models.added_keys import KEYS_ADDED_LATER
 from lcpr_jax.runs.config_store import config_fingerprint, jsonable, read_config
@@ -111,7 +111,13 @@ class Checkpoints:
             return None
         path = self.workdir / LATEST_DIR / str(step)
         meta = _restore_meta(self.latest, step, path)
-        saved = _comparable(meta.get("fingerprint", {}))
+        try:
+            saved = _comparable(meta.get("fingerprint", {}))
+        except ConfigError as err:  # only a hand edit of the meta can make one
+            raise CheckpointError(
+                f"checkpoint {path} has a config fingerprint this version cannot read ({err}); "
+                "it was edited or is corrupt (use another --workdir)"
+            ) from err
         mine = _comparable(self.fingerprint)
         diff = sorted(k for k in set(saved) | set(mine) if saved.get(k) != mine.get(k))
         if diff:

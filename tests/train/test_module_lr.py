@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import jax
 import numpy as np
 import optax
@@ -88,3 +90,16 @@ def test_resuming_with_other_scales_is_refused(tmp_path):
     del old.train["lr_scales"]  # as runs of earlier releases saved their config
     _saved_run(tmp_path / "old", old)
     assert Checkpoints(tmp_path / "old", tiny_config()).check_compatible()["step"] == 3
+
+
+def test_a_hand_edited_saved_value_names_the_checkpoint(tmp_path):
+    """The saved scales are parsed to compare them; a malformed one (a hand edit of the
+    meta) is the checkpoint's fault, not the config's, and the sentence says which."""
+    config = tiny_config(lr_scales="image_*:0")
+    _saved_run(tmp_path, config)
+    meta_file = tmp_path / "checkpoints" / "3" / "meta" / "metadata"
+    meta = json.loads(meta_file.read_text())
+    meta["fingerprint"]["train.lr_scales"] = "image_*:zero"
+    meta_file.write_text(json.dumps(meta))
+    with pytest.raises(CheckpointError, match=r"checkpoint .*checkpoints/3 has a config finger"):
+        Checkpoints(tmp_path, config).check_compatible()
