@@ -5,8 +5,10 @@ The config comes from DIR/config.json (the trained run); a --config on the comma
 supplies the eval section (or everything when DIR has no config.json, e.g. --checkpoint none);
 a config file named with --config also supplies the data section (another dataset, e.g.
 configs/usvinland.py), keeping the trained run's input sizes. The model is the run's but for
---config.model.branch_weighting (equal | learned), which no parameter depends on. --out DIR2
-writes there instead.
+--config.model.branch_weighting (equal | learned), which no parameter depends on.
+--config.eval.branches=points,fusion scores the checkpoint with the descriptor of those
+branches alone (the detector and the export then describe with it too). --out DIR2 writes
+there instead.
 With --multihost (and --coordinator/--num_processes/--process_id, as train.py) the processes
 share the frames to embed; process 0 writes the results.
 Writes DIR/eval/results.json, results.md (printed), pr_<seq>.png and optionally tsne_<seq>.png.

@@ -494,6 +494,12 @@ def _eval_config() -> ml_collections.ConfigDict:
     # The evaluation embeds every frame 8 times (README "What make demo does"); the
     # paper-size recipes inherit it, not measured there (kitti_bev.py measured its own).
     e.point_draws = 8
+    # The branches whose descriptors make up the scored global descriptor of a network
+    # trained with several (evaluation/descriptor_branches.py), e.g. points,fusion: LCPR
+    # without its image branch's third, from the same checkpoint; (): all of model.branches.
+    # Not a recipe: on the cross-scene benchmark the validation towns did not pick one
+    # subset over the three branches (README "Two turns of the cloud").
+    e.branches = ()
     return e
 
 

@@ -140,7 +140,7 @@ def _key_hint(argv, arg: str, key: str) -> str:
 
 
 # Fields of names that are not sequences: `--config.model.branches=image,points` as typed.
-_NAME_FIELDS = ("model.branches",)
+_NAME_FIELDS = ("model.branches", "eval.branches")
 
 
 def _is_sequence_field(dotted: str) -> bool:

@@ -425,3 +425,24 @@ def test_pool_refuses_an_out_that_is_a_file_an_input_or_a_run(tmp_path, capsys):
     out = tmp_path / "pooled"
     assert pool_benchmarks.main([*inputs, "--out", str(out)]) == 0
     assert pool_benchmarks.main([*inputs, "--out", str(out)]) == 0
+
+
+def test_pool_refuses_runs_of_different_descriptors_and_keeps_the_line(tmp_path, capsys):
+    """Runs scored with eval.branches=points,fusion and runs scored whole both name their
+    primary row "LCPR": pooling them would mix two descriptors in one row."""
+    from lcpr_jax.experiments import pool_benchmarks
+
+    bench = _benchmark_dirs(tmp_path, "s0", "s1")
+    pair = {**bench, "descriptor_branches": ["points", "fusion"]}
+    (tmp_path / "s1" / "benchmark.json").write_text(json.dumps(pair))
+    out = tmp_path / "pooled"
+    inputs = [str(tmp_path / "s0"), str(tmp_path / "s1")]
+    assert pool_benchmarks.main([*inputs, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "different descriptors (eval.branches: s0 all, s1 points + fusion)" in err
+    assert not out.exists()
+    (tmp_path / "s0" / "benchmark.json").write_text(json.dumps(pair))
+    assert pool_benchmarks.main([*inputs, "--out", str(out)]) == 0
+    pooled = json.loads((out / "benchmark.json").read_text())
+    assert pooled["descriptor_branches"] == ["points", "fusion"]
+    assert "its points + fusion branches alone (eval.branches)" in pooled["table"]

@@ -44,6 +44,7 @@ def test_only_sequence_fields_are_rewritten():
         "--config.data.synthetic_sequences=(('00','urban-loop',0,10),)",
         "--config.train.max_steps=00",
         "--config.model.branches=image,points",
+        "--config.eval.branches=points,fusion",
     ]
     assert quote_sequence_names(argv) == [
         "--config.eval.sequences=('00',)",
@@ -51,6 +52,7 @@ def test_only_sequence_fields_are_rewritten():
         "--config.data.synthetic_sequences=(('00','urban-loop',0,10),)",
         "--config.train.max_steps=00",
         "--config.model.branches=('image', 'points')",  # names too, as typed
+        "--config.eval.branches=('points', 'fusion')",
     ]
 
 

@@ -28,6 +28,7 @@ from lcpr_jax.runs.saved_evaluation import (
     saved_threshold,
     saved_whitening,
     with_saved_branch_weighting,
+    with_saved_descriptor,
 )
 
 
@@ -153,7 +154,8 @@ class LoopDetector:
         checkpoint; False uses the descriptor as the network gives it.
         point_draws None: the eval.point_draws evaluate.py used for this checkpoint (its
         threshold was found with them), else 1. The model.branch_weighting is the one
-        evaluate.py used for this checkpoint too, else the run's.
+        evaluate.py used for this checkpoint too, else the run's, and so is the descriptor
+        (of the branches eval.branches named, when evaluate.py was given it).
         """
         from lcpr_jax.runs.checkpoints import load_variables
 
@@ -162,6 +164,7 @@ class LoopDetector:
         white = saved_whitening(workdir, which) if whitening else None
         config, variables = load_variables(workdir, which)
         with_saved_branch_weighting(config, workdir, which)
+        config, variables = with_saved_descriptor(config, variables, workdir, which)
         from lcpr_jax.models import build_model
         from lcpr_jax.runs.checkpoint_fit import check_variables_fit
 

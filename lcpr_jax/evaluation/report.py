@@ -67,8 +67,19 @@ def markdown_table(results: dict) -> str:
             "LCPR's branches weigh equally in its global descriptor (model.branch_weighting): "
             "each is L2-normalised before the concatenation."
         ]
+    lines += descriptor_branches_lines(results.get("descriptor_branches") or ())
     lines += whitening_lines(results.get("whitening_powers") or {})
     return "\n".join(lines) + "\n"
+
+
+def descriptor_branches_lines(branches) -> list[str]:
+    """The line saying the primary row's descriptor leaves branches out (eval.branches)."""
+    if not branches:
+        return []
+    return [
+        f"LCPR's descriptor here is that of its {' + '.join(branches)} branches alone "
+        "(eval.branches), not the concatenation of all its branches."
+    ]
 
 
 def whitening_lines(powers: dict) -> list[str]:

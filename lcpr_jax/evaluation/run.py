@@ -15,6 +15,7 @@ import numpy as np
 
 from lcpr_jax.errors import DataError
 from lcpr_jax.evaluation import plots, report
+from lcpr_jax.evaluation.descriptor_branches import descriptor_branches
 from lcpr_jax.evaluation.plan import EvalSet, eval_sets, needed_sequences, same_inputs
 from lcpr_jax.evaluation.row_names import BRANCH_LABELS, SCAN_CONTEXT, TINY_IMAGES, UNTRAINED
 from lcpr_jax.evaluation.scoring import score_sets
@@ -29,12 +30,21 @@ from lcpr_jax.retrieval.eval_settings import check_eval_settings, check_loop_len
 from lcpr_jax.retrieval.whitening import WHITENED_ROW, WHITENING_FILE
 
 
-def _network_forward(model, with_branches: bool):
-    """One jitted forward returning the full descriptor and, optionally, each branch's."""
+def _network_forward(model, with_branches: bool, descriptor_of: tuple[str, ...] = ()):
+    """One jitted forward returning the full descriptor (that of the branches
+    `descriptor_of` alone when given, eval.branches) and, optionally, each branch's."""
     import jax
 
+    def full(variables, images, points, **extra):
+        if descriptor_of:
+            return model.apply(
+                variables, images, points, descriptor_of, train=False,
+                method="descriptor_of_branches", **extra,
+            )  # fmt: skip
+        return model.apply(variables, images, points, train=False, **extra)
+
     def forward(variables, images, points, **extra):
-        out = {"full": model.apply(variables, images, points, train=False, **extra)}
+        out = {"full": full(variables, images, points, **extra)}
         if with_branches:
             out.update(
                 model.apply(
@@ -317,7 +327,8 @@ def evaluate(
     model_branches = tuple(config.model.get("branches", ()))
     # Baselines with several branches (late fusion) get branch rows too.
     with_branches = branches and len(model_branches) > 1 and hasattr(model, "branch_descriptors")
-    forward = _network_forward(model, with_branches)
+    descriptor_of = descriptor_branches(e, config.model, model)
+    forward = _network_forward(model, with_branches, descriptor_of)
     scores: dict[str, dict] = {}
     base = _method_name(config.model)
     suffix = "" if checkpoint != "none" else f" ({UNTRAINED})"
@@ -462,6 +473,7 @@ def evaluate(
         "checkpoint": str(checkpoint),
         "variant": str(config.get("variant", "")),
         "branch_weighting": str(model_value(config.model, "branch_weighting")),
+        "descriptor_branches": list(descriptor_of),  # [] for all of the network's branches
         "primary": primary,
         "sequences": [s.name for s in sets],
         "point_draws": draws,

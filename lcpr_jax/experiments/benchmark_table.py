@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from lcpr_jax.errors import ConfigError
-from lcpr_jax.evaluation.report import whitening_lines
+from lcpr_jax.evaluation.report import descriptor_branches_lines, whitening_lines
 from lcpr_jax.evaluation.row_names import BRANCH_LABELS, SCAN_CONTEXT, TINY_IMAGES, UNTRAINED
 from lcpr_jax.retrieval.whitening import WHITENED_ROW
 
@@ -370,6 +370,8 @@ def markdown(bench: dict, recall_columns=(), title: str = "Synthetic cross-scene
         lines += ["; ".join(counts) + ".", ""]
     if bench.get("budget"):
         lines += [bench["budget"], ""]
+    if bench.get("descriptor_branches"):
+        lines += [*descriptor_branches_lines(bench["descriptor_branches"]), ""]
     # {run: {whitened row: power record}}, run "" in a benchmark of one run.
     for run, powers in (bench.get("whitening_powers") or {}).items():
         lines += [f"{run}: {line}" if run else line for line in whitening_lines(powers)] + [""]

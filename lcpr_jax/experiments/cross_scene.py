@@ -190,6 +190,8 @@ def run_benchmark(
     bench["variant"] = str(config.get("variant", ""))
     bench["budget"] = budget_text(config)
     bench["whitening_powers"] = {"": whitening_powers} if whitening_powers else {}
+    first = next(iter(results.values()))[0] if results else {}
+    bench["descriptor_branches"] = first.get("descriptor_branches", [])  # eval.branches
     bench["wall_time_s"] = time.perf_counter() - start
     bench["phases_s"] = phases
     bench["phases"] = ", ".join(f"{k} {v / 60:.1f} min" for k, v in phases.items())

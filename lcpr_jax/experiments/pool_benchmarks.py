@@ -38,7 +38,9 @@ def _benchmark_fault(bench) -> str | None:
             return f"no {key!r} {'list' if kind is list else 'object'}"
     if not all(isinstance(c, str) for c in bench["columns"]):
         return "'columns' is not a list of names"
-    for key, kind in (("budget", str), ("recall_columns", list), ("whitening_powers", dict)):
+    kinds = (("budget", str), ("recall_columns", list), ("whitening_powers", dict),
+             ("descriptor_branches", list))  # fmt: skip
+    for key, kind in kinds:
         if bench.get(key) is not None and not isinstance(bench[key], kind):
             return f"{key!r} is not a JSON {kind.__name__}"
     for run, powers in (bench.get("whitening_powers") or {}).items():
@@ -91,7 +93,15 @@ def pooled_benchmark(workdirs, recall_columns=None) -> dict:
     if len(set(names)) != len(names):
         raise ConfigError(f"pool: two workdirs have the same folder name ({', '.join(names)})")
     benches = {w.name: read_benchmark(w / BENCHMARK_FILE) for w in workdirs}
+    descriptors = {run: tuple(b.get("descriptor_branches") or ()) for run, b in benches.items()}
+    if len(set(descriptors.values())) > 1:
+        each = ", ".join(f"{run} {' + '.join(d) or 'all'}" for run, d in descriptors.items())
+        raise ConfigError(
+            f"pool: the runs score LCPR with different descriptors (eval.branches: {each}); "
+            "pool runs of one descriptor"
+        )
     bench = benchmark_table.pool(benches)
+    bench["descriptor_branches"] = list(next(iter(descriptors.values())))
     first = next(iter(benches.values()))
     recall = first.get("recall_columns", []) if recall_columns is None else recall_columns
     bench["recall_columns"] = list(recall)

@@ -69,6 +69,9 @@ def build_card(
         "format": FORMAT,
         "model": str(config.model.get("name", "lcpr")),
         "variant": str(config.get("variant", "")),
+        # The branches whose descriptors make up the exported one: model.branches, or
+        # the fewer that evaluate.py scored the checkpoint with (eval.branches).
+        "branches": [str(b) for b in config.model.get("branches", ()) or ()],
         "inputs": inputs,
         # False (LCPR's lidar_only, pointnetvlad, ...): the images input is there, unread;
         # feed zeros (LoopDetector.from_export does).

@@ -24,12 +24,14 @@ from lcpr_jax.runs.saved_evaluation import (
     has_saved_whitening,
     results_file,
     saved_branch_weighting,
+    saved_descriptor_branches,
     saved_point_draws,
     saved_results_of,
     saved_threshold,
     saved_whitening,
     saved_whitening_file,
     with_saved_branch_weighting,
+    with_saved_descriptor,
 )
 
 FORMATS = ("jax", "onnx")
@@ -164,9 +166,11 @@ def export_checkpoint(workdir, which: str = "best", out=None, formats=FORMATS) -
     # Before the fallback below: evaluate.py records the checkpoint as it was asked for.
     evaluation = evaluation_section(workdir, which)
     saved_branch_weighting(workdir, which)  # checked here, applied once restored
+    saved_descriptor_branches(workdir, which)
     config, variables = load_variables(workdir, which)
     # The exported descriptor is the one the evaluation's thresholds and whitening are for.
     with_saved_branch_weighting(config, workdir, which)
+    config, variables = with_saved_descriptor(config, variables, workdir, which)
     step = checkpoint_step(workdir, which)
     if evaluation and evaluation["whitening"]:
         copy_whitening(workdir, which, out)

@@ -163,10 +163,19 @@ class LCPRNet(nn.Module):
         raw = self._raw_descriptors(images, points, train)
         return self._global(raw), {name: l2_normalize(v) for name, v in raw.items()}
 
-    def _global(self, raw: dict[str, jax.Array]) -> jax.Array:
-        """The global descriptor: the branches' raw descriptors (each L2-normalised first
-        with `branch_weighting="equal"`) concatenated, L2-normalised."""
-        parts = [raw[name] for name in self.branches]
+    def descriptor_of_branches(
+        self, images: jax.Array, points: jax.Array, branches: Sequence[str], train: bool = False
+    ) -> jax.Array:
+        """The global descriptor made of `branches` alone (a subset of `self.branches`, in
+        their order), so a trained network can be scored without a branch (eval.branches)
+        from its own weights: the descriptor a network of those branches would give."""
+        return self._global(self._raw_descriptors(images, points, train), branches)
+
+    def _global(self, raw: dict[str, jax.Array], branches: Sequence[str] = ()) -> jax.Array:
+        """The global descriptor: the raw descriptors of `branches` (default all of this
+        network's; each L2-normalised first with `branch_weighting="equal"`) concatenated,
+        L2-normalised."""
+        parts = [raw[name] for name in (branches or self.branches)]
         if self.branch_weighting == "equal":
             parts = [l2_normalize(part) for part in parts]
         return l2_normalize(jnp.concatenate(parts, axis=-1))

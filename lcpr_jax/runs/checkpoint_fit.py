@@ -19,15 +19,25 @@ def _shapes(tree) -> dict[str, tuple]:
     return {jax.tree_util.keystr(path): tuple(np.shape(leaf)) for path, leaf in leaves}
 
 
-def model_shapes(model, data_config) -> dict[str, tuple]:
-    """{path: shape} of `model.init`'s params and batch_stats for `data_config`'s sizes,
-    traced only (jax.eval_shape: no weights are computed)."""
+def _traced_variables(model, data_config) -> dict:
+    """`model.init`'s params and batch_stats for `data_config`'s sizes, traced only
+    (jax.eval_shape: no weights are computed)."""
     h, w = data_config.image_size
     images = jax.ShapeDtypeStruct((1, h, w, 3), np.float32) if reads_images(model) else None
     points = jax.ShapeDtypeStruct((1, int(data_config.num_points), 3), np.float32)
     init = lambda i, p: model.init(jax.random.key(0), i, p, train=False)  # noqa: E731
     shaped = jax.eval_shape(init, images, points)
-    return _shapes({k: shaped[k] for k in ("params", "batch_stats") if k in shaped})
+    return {k: shaped[k] for k in ("params", "batch_stats") if k in shaped}
+
+
+def model_shapes(model, data_config) -> dict[str, tuple]:
+    """{path: shape} of `model.init`'s params and batch_stats for `data_config`'s sizes."""
+    return _shapes(_traced_variables(model, data_config))
+
+
+def modules_of(model, data_config) -> dict[str, set[str]]:
+    """{"params" / "batch_stats": the names of `model`'s top-level modules holding them}."""
+    return {kind: set(tree) for kind, tree in _traced_variables(model, data_config).items()}
 
 
 def check_variables_fit(variables, model, data_config, source: str) -> None:

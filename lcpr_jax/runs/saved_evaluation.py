@@ -1,5 +1,6 @@
 """What evaluate.py recorded for a run's checkpoint in `workdir/eval/results.json`: the
-max-F1 thresholds, the number of point draws, the branch weighting and the whitening. The
+max-F1 thresholds, the number of point draws, the branch weighting, the branches of the
+descriptor (eval.branches) and the whitening. The
 loop detector and the export read them, so that a detector runs the descriptor its
 threshold was found with."""
 
@@ -104,6 +105,41 @@ def with_saved_branch_weighting(config, workdir, which: str):
     if weighting is not None:
         config.model.branch_weighting = weighting
     return config
+
+
+def saved_descriptor_branches(workdir, which: str) -> tuple[str, ...]:
+    """The eval.branches evaluate.py scored checkpoint `which` of `workdir` with: () for the
+    network's own descriptor (or no record); CheckpointError naming the file when the
+    record is not a list of the network's branch names."""
+    from lcpr_jax.models.lcpr import BRANCHES
+
+    branches = saved_results_of(workdir, which).get("descriptor_branches") or []
+    if not isinstance(branches, list) or not all(b in BRANCHES for b in branches):
+        raise _malformed(
+            workdir, "descriptor_branches", branches, f"a list of names among {list(BRANCHES)}"
+        )
+    return tuple(branches)
+
+
+def with_saved_descriptor(config, variables, workdir, which: str):
+    """(config, variables) describing with the descriptor evaluate.py scored checkpoint
+    `which` of `workdir` with, since its thresholds and whitening are for that descriptor:
+    with eval.branches recorded, model.branches narrowed to those branches (config changed
+    in place) and the checkpoint's modules that only the left-out branches use dropped, so
+    that the network built from the config is that descriptor's; else both unchanged."""
+    branches = saved_descriptor_branches(workdir, which)
+    if not branches:
+        return config, variables
+    from lcpr_jax.models import build_model
+    from lcpr_jax.runs.checkpoint_fit import modules_of
+
+    config.model.branches = branches
+    keep = modules_of(build_model(config.model), config.data)
+    narrowed = {
+        kind: {name: tree for name, tree in trees.items() if name in keep.get(kind, ())}
+        for kind, trees in variables.items()
+    }
+    return config, narrowed
 
 
 def has_saved_whitening(workdir, which: str) -> bool:

@@ -21,3 +21,9 @@ class ToyNet(nn.Module):
             name: x / jnp.linalg.norm(x, axis=-1, keepdims=True)
             for name, x in (("image", img), ("points", pts), ("fusion", both))
         }
+
+    def descriptor_of_branches(self, images, points, branches, train=False):
+        """LCPRNet's eval.branches descriptor: the named branch descriptors concatenated."""
+        parts = self.branch_descriptors(images, points, train)
+        out = jnp.concatenate([parts[name] for name in branches], axis=-1)
+        return out / jnp.linalg.norm(out, axis=-1, keepdims=True)

@@ -146,6 +146,7 @@ def _refused(capsys, workdir, *args, words=()):
         ({"point_draws": "abc"}, ["\"point_draws\" is 'abc'", "integer >= 1"]),
         ({"point_draws": 0}, ['"point_draws" is 0']),
         ({"branch_weighting": "bogus"}, ["\"branch_weighting\" is 'bogus'", "'equal'"]),
+        ({"descriptor_branches": ["imgae"]}, ["\"descriptor_branches\" is ['imgae']", "'points'"]),
     ],
 )
 def test_a_bad_value_of_results_json_names_the_file_and_key(

@@ -133,3 +133,45 @@ def test_a_missing_export_is_named_and_model_json_names_its_export(tiny_export, 
         LoopDetector.from_export(tmp_path / "none")
     by_card = LoopDetector.from_export(tiny_export.out / "model.json", min_gap=2)
     assert by_card.point_draws == LoopDetector.from_export(tiny_export.out).point_draws
+
+
+def test_the_detector_and_export_describe_with_the_evaluated_branches(tmp_path):
+    """A run evaluated with eval.branches=points,fusion: from_checkpoint and the export run
+    that descriptor (its threshold is for it), not the network's three-part one."""
+    import json
+
+    from lcpr_jax.export.model_card import read_card
+    from lcpr_jax.export.run import export_checkpoint
+    from tests.export.conftest import write_run
+    from tests.export.frames import config_for, variables_for
+
+    config = config_for("tiny")
+    variables = variables_for(config)
+    workdir = tmp_path / "run"
+    write_run(workdir, config, variables)
+    (workdir / "eval").mkdir()
+    results = {
+        "checkpoint": "best",
+        "point_draws": 1,
+        "descriptor_branches": ["points", "fusion"],
+        "primary": "LCPR",
+        "methods": {"LCPR": {"02": {"threshold_at_max_f1": 0.7}}},
+    }
+    (workdir / "eval" / "results.json").write_text(json.dumps(results))
+    out = tmp_path / "export"
+    export_checkpoint(workdir, "best", out, formats=("jax",))
+    card = read_card(out)
+    assert card["branches"] == ["points", "fusion"] and card["descriptor_dim"] == 64
+    trained = LoopDetector.from_checkpoint(workdir, min_gap=2)
+    exported = LoopDetector.from_export(out, min_gap=2)
+    whole = LoopDetector.from_variables(config, variables)
+    assert trained.threshold == exported.threshold == 0.7
+    for image, scan in generated_frames(3, seed=14):
+        for detector in (trained, exported, whole):
+            detector.add(image, scan)
+    # The three-part descriptor is the raw branches concatenated, image first: its points
+    # and fusion columns, normalised, are the points + fusion descriptor.
+    third = whole.descriptors.shape[1] // 3
+    assert trained.descriptors.shape == (3, 2 * third)
+    np.testing.assert_allclose(trained.descriptors, _unit(whole.descriptors[:, third:]), atol=1e-5)
+    assert np.abs(exported.descriptors - trained.descriptors).max() < TOLERANCE
