@@ -497,8 +497,8 @@ def _eval_config() -> ml_collections.ConfigDict:
     # The branches whose descriptors make up the scored global descriptor of a network
     # trained with several (evaluation/descriptor_branches.py), e.g. points,fusion: LCPR
     # without its image branch's third, from the same checkpoint; (): all of model.branches.
-    # Not a recipe: on the cross-scene benchmark the validation towns did not pick one
-    # subset over the three branches (README "Two turns of the cloud").
+    # Not a recipe: on the cross-scene benchmark the validation towns preferred points +
+    # fusion to the three branches for two seeds of five (README "Two turns of the cloud").
     e.branches = ()
     return e
 
