@@ -1,8 +1,7 @@
 """What evaluate.py recorded for a run's checkpoint in `workdir/eval/results.json`: the
 max-F1 thresholds, the number of point draws, the branch weighting, the branches of the
-descriptor (eval.branches) and the whitening. The
-loop detector and the export read them, so that a detector runs the descriptor its
-threshold was found with."""
+descriptor (eval.branches) and the whitening. The loop detector and the export read them,
+so that a detector runs the descriptor its threshold was found with."""
 
 from __future__ import annotations
 
