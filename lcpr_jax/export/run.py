@@ -166,7 +166,7 @@ def export_checkpoint(workdir, which: str = "best", out=None, formats=FORMATS) -
     # Before the fallback below: evaluate.py records the checkpoint as it was asked for.
     evaluation = evaluation_section(workdir, which)
     saved_branch_weighting(workdir, which)  # checked here, applied once restored
-    saved_descriptor_branches(workdir, which)
+    saved_descriptor_branches(workdir, which)  # likewise
     config, variables = load_variables(workdir, which)
     # The exported descriptor is the one the evaluation's thresholds and whitening are for.
     with_saved_branch_weighting(config, workdir, which)
