@@ -12,7 +12,11 @@ Towns (world seeds; a seed is a town, the same seed is the same town):
 - training, seeds 10-15: one town of each preset (same direction, reverse, lane offset, rain,
   summer and winter sessions of one town sharing its world frame, waterway);
 - validation, seeds 16-19: one town per column (what picks the best checkpoint);
-- evaluation, seeds 30-44: `towns` towns per column, never seen in training or validation.
+- evaluation, seeds 30-44: `towns` towns per column, never seen in training or validation;
+- held-out evaluation (`:holdout`, e.g. `configs/cross_scene.py:holdout` or
+  `:late_fusion+holdout`), seeds 50-64 as sequences 50-67 beside the others: the same
+  columns on towns that no choice was made on, to test a finding made on seeds 30-44 (train
+  as usual, then score with `--skip-train` and this variant).
 """
 
 import ml_collections
@@ -54,6 +58,10 @@ COLUMNS = (
     ("summer -> winter", "split", ("seasons-summer", "seasons-winter"), 39),
     ("waterway", "loop", ("waterway",), 42),
 )
+# `:holdout`: every column's evaluation seeds moved by this much, its sequences numbered
+# from HOLDOUT_FIRST_SEQUENCE (the usual ones are 20-37), so both sets live in one data root.
+HOLDOUT_SEED_SHIFT = 20
+HOLDOUT_FIRST_SEQUENCE = 50
 
 
 def _frames(preset: str, n: int, water_n: int) -> int:
@@ -61,8 +69,10 @@ def _frames(preset: str, n: int, water_n: int) -> int:
 
 
 def get_config(variant: str = ""):
-    config = default.get_config(variant)
-    size = next((p for p in (variant or "").split("+") if p in ("paper", "tiny")), "")
+    parts = [p for p in (variant or "").split("+") if p]
+    holdout = "holdout" in parts
+    config = default.get_config("+".join(p for p in parts if p != "holdout"))
+    size = next((p for p in parts if p in ("paper", "tiny")), "")
     train_n, val_n, eval_n, water_n = _FRAMES[size]
     num_towns = _TOWNS[size]
     d = config.data
@@ -71,8 +81,9 @@ def get_config(variant: str = ""):
     specs = [(n, p, s, _frames(p, train_n, max(train_n, water_n))) for n, p, s in TRAIN_TOWNS]
     specs += [(n, p, s, _frames(p, val_n, water_n)) for n, p, s in VAL_TOWNS]
     columns = []
-    number = 20
+    number = HOLDOUT_FIRST_SEQUENCE if holdout else 20
     for name, protocol, presets, first_seed in COLUMNS:
+        first_seed += HOLDOUT_SEED_SHIFT if holdout else 0
         towns = []
         for t in range(num_towns):
             town = []

@@ -96,6 +96,30 @@ def test_config_trains_on_mixed_towns_unseen_at_evaluation():
     assert max(s[3] for s in specs.values()) <= 400
 
 
+def test_holdout_towns_are_new_towns_beside_the_usual_ones():
+    usual, holdout = _config(), _config("late_fusion+holdout")
+    assert holdout.model.name == "late_fusion"  # the variant's other parts still apply
+    for key in ("train_sequences", "val_sequences", "val_splits", "frame_groups"):
+        assert holdout.data[key] == usual.data[key], key
+    specs = {s[0]: s for s in holdout.data.synthetic_sequences}
+    usual_specs = {s[0]: s for s in usual.data.synthetic_sequences}
+    # Training and validation keep their towns, the held-out ones get names of their own:
+    # both sets live in one data root and the trained runs are scored as they are.
+    kept = [*usual.data.train_sequences, *usual.data.val_sequences, "10", "11"]
+    assert all(specs[name] == usual_specs[name] for name in kept)
+    old_cols = bt.parse_columns(usual.benchmark.columns)
+    new_cols = bt.parse_columns(holdout.benchmark.columns)
+    assert [c.name for c in new_cols] == [c.name for c in old_cols]
+    assert [len(c.towns) for c in new_cols] == [len(c.towns) for c in old_cols]
+    new_seqs = [s for c in new_cols for s in c.sequences]
+    assert set(new_seqs).isdisjoint(usual_specs)
+    # No held-out town is a town of training, validation or the usual evaluation.
+    seen = {(s[1] == "waterway", s[2]) for s in usual_specs.values()}
+    assert seen.isdisjoint((specs[s][1] == "waterway", specs[s][2]) for s in new_seqs)
+    for old, new in zip(old_cols, new_cols, strict=True):
+        assert [specs[t[0]][1] for t in new.towns] == [usual_specs[t[0]][1] for t in old.towns]
+
+
 def test_spread_is_the_sample_std():
     assert bt.spread([0.9, 0.8, 0.7]) == pytest.approx(0.1)
     assert bt.spread([0.5]) == 0.0
