@@ -1,4 +1,4 @@
-"""Statistics of the kitti-bev representation (README "Real KITTI geometry").
+"""Statistics of the kitti-bev representation (docs/kitti_bev.md).
 
 python bench/bev_stats.py lifted --root data/kitti-bev --sequences 05 06 [--json OUT]
     Lifted sequences (to_generic.py's or lcpr_jax.data.bev_lift's): points a frame (mean,

@@ -1,4 +1,4 @@
-"""Checks of the real-geometry recipe (configs/kitti_bev.py, README "Real KITTI geometry").
+"""Checks of the real-geometry recipe (configs/kitti_bev.py, docs/kitti_bev.md).
 
 python bench/kitti_bev_checks.py point-branch --demo runs/demo --out runs/kb_sim2real
     Writes a LiDAR-only run folder holding the point branch of a trained (fused) LCPR

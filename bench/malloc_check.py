@@ -1,4 +1,4 @@
-"""Which malloc a bench process runs with, recorded in its JSON line (README "Speed": the
+"""Which malloc a bench process runs with, recorded in its JSON line (docs/speed.md: the
 JAX training step's time depends on it; scripts/with_jemalloc.sh)."""
 
 from pathlib import Path

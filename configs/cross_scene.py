@@ -105,8 +105,8 @@ def get_config(variant: str = ""):
     # Negatives beyond 50 m, not the demo's 7.5 m: with 7.5 m LCPR gained 0.02-0.12 on
     # same direction, lane offset and summer -> winter and lost 0.03-0.09 on reverse and
     # the canal (two seeds each; mean of the columns 0.642 / 0.643 against 0.633 / 0.621;
-    # 10 m alike), and reverse is where LCPR is furthest behind already (README, ablations
-    # of the cross-scene benchmark); the table's rows are trained so.
+    # 10 m alike), and reverse is where LCPR is furthest behind already
+    # (docs/cross_scene.md, the ablations); the table's rows are trained so.
     d.d_neg = 50.0
     d.augment = True
     d.augment_gamma = 0.2

@@ -25,7 +25,7 @@ ABLATIONS = {
     # Image + points branches concatenated, without any fusion branch.
     "concat": dict(branches=("image", "points")),
     # Not in the paper: the points and fusion branches, without the image branch's third of
-    # the descriptor (the fusion branch still reads the image; README "Two turns of the cloud").
+    # the descriptor (the fusion branch still reads the image; docs/cross_scene.md, "Two turns").
     "points_fusion": dict(branches=("points", "fusion")),
     # Table V: parts of the External Transformer switched off.
     "no_interaction": dict(interaction=False),
@@ -220,11 +220,11 @@ def _model_config(size: str) -> ml_collections.ConfigDict:
     m.stage_dims = ((128, 128), (256, 256))
     m.fps_start_index = 0
     # Describe the cloud also turned by 180 degrees (2) and average (models/turns.py; not in the
-    # paper, 1 = off): a revisit driven the other way then matches (README, "Two turns").
+    # paper, 1 = off): a revisit driven the other way then matches (docs/cross_scene.md).
     m.point_turns = 1
     # How the branches weigh in the global descriptor (models/lcpr.py): "learned", the
     # paper's raw concatenation, or "equal", each branch L2-normalised first (not in the
-    # paper; README, "Equal branch weights").
+    # paper; docs/cross_scene.md, "Equal branch weights").
     m.branch_weighting = "learned"
     # External Transformer.
     m.interaction = True
@@ -498,7 +498,7 @@ def _eval_config() -> ml_collections.ConfigDict:
     # trained with several (evaluation/descriptor_branches.py), e.g. points,fusion: LCPR
     # without its image branch's third, from the same checkpoint; (): all of model.branches.
     # Not a recipe: on the cross-scene benchmark the validation towns preferred points +
-    # fusion to the three branches for two seeds of five (README "Two turns of the cloud").
+    # fusion to the three branches for two seeds of five (docs/cross_scene.md, "Two turns").
     e.branches = ()
     return e
 

@@ -15,9 +15,9 @@ overlap_transformer (range images of the lifted points), and Scan Context, e.g.
   python train.py --config configs/kitti_bev.py:pointnetvlad --workdir runs/kitti_bev_pnv
 The untrained network and Scan Context: `evaluate.py --workdir DIR --checkpoint none`.
 500 steps, validated every 100 on 05-val. 05-val is a weak judge: 60 loop queries, all within
-10 m of a 05-train frame, so `best` can be the worse checkpoint on 06 (README "Real KITTI
-geometry"); `+unseen_val` trains on 05-train-x25 instead (05-train without its frames within
-25 m of a 05-val frame; the split command is above get_config). pointnetvlad costs about
+10 m of a 05-train frame, so `best` can be the worse checkpoint on 06 (docs/kitti_bev.md);
+`+unseen_val` trains on 05-train-x25 instead (05-train without its frames within 25 m of a
+05-val frame; the split command is above get_config). pointnetvlad costs about
 7 CPU-s a step here (LCPR lidar_only about 1): 500 steps are over an hour of 2 cores.
 `--config.eval.verify_top_k=0` skips the "+ verification" rows
 (registering every query's candidates: about 40 s on 2 idle cores, over 15 minutes on busy ones).
@@ -51,10 +51,10 @@ draw: 0.930 / 0.918 / 0.938 whitened) against Scan Context's 0.953: on par, not 
 Recall@1 0.981 / 0.993 / 0.981 against its 0.967. With one draw, averaging the last three
 checkpoints (`python -m lcpr_jax.runs.average --workdir DIR --last 3 --out DIR_avg`) helped
 (0.937 / 0.919 whitened); with 8 draws it does not (0.942 / 0.953). The false positives lie
-5-50 m from the query as often as farther, which is why d_neg is 10 m there (README "Real
-KITTI geometry").
-(jemalloc: the system malloc spent ~30 % of the CPU time in the kernel here; README "Real
-KITTI geometry" has the shorter runs and their figures). A cosine decay of the learning rate
+5-50 m from the query as often as farther, which is why d_neg is 10 m there
+(docs/kitti_bev.md).
+(jemalloc: the system malloc spent ~30 % of the CPU time in the kernel here; docs/kitti_bev.md
+has the shorter runs and their figures). A cosine decay of the learning rate
 (`--config.train.schedule=cosine`) was no better: 0.899 and 0.844 over two seeds; nor
 the batch-wide margin (`--config.train.global_margin=0.2`): 0.873 (both raw).
 """
@@ -62,7 +62,7 @@ the batch-wide margin (`--config.train.global_margin=0.2`): 0.873 (both raw).
 from configs import default
 
 # `+unseen_val`: train on 05-train-x25, 05-train without its frames within 25 m of a
-# 05-val frame, so 05-val scores places never trained on (README "Real KITTI geometry"):
+# 05-val frame, so 05-val scores places never trained on (docs/kitti_bev.md):
 #   python -m lcpr_jax.data.split_generic --root data/kitti-bev --sequence 05 --at 0.8 \
 #       --exclude-within 25 --train-name 05-train-x25
 UNSEEN_VAL = "unseen_val"
@@ -105,7 +105,7 @@ def get_config(variant: str = ""):
     d.time_exclusion_s = 10.0
     # Negatives beyond 50 m (not the synthetic demo's 7.5 m) for the 500-step recipe: 10 m
     # gave 0.687 max F1 on 06 at step 500 against 0.769 (64-d, one seed each), while the
-    # 256-d, 3900-step target run above is best with 10 m (README "Real KITTI geometry").
+    # 256-d, 3900-step target run above is best with 10 m (docs/kitti_bev.md).
     d.d_neg = 50.0
     # Its own length: the synthetic demo's default (200 steps) is not this recipe's.
     t = config.train
@@ -134,6 +134,6 @@ def get_config(variant: str = ""):
     # Full whitening, chosen on 05-val: with one draw it preferred -0.5 in all ten rows scored
     # (the long run's steps 3000-3900 and their average, two seeds); with 8 draws -0.5 and
     # -0.375 tie there (summed over four networks 3.845 against 3.835), so -0.5 stays
-    # (README "Real KITTI geometry").
+    # (docs/kitti_bev.md).
     config.eval.whiten_power = -0.5
     return config

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Runs a command with jemalloc as malloc, page-keeping (issue 18, README "Speed"):
+# Runs a command with jemalloc as malloc, page-keeping (issue 18, docs/speed.md):
 #   scripts/with_jemalloc.sh python bench/bench_model.py
 # XLA's CPU runtime allocates each step's temporary buffer anew (3.2 GiB for the paper-size
 # training step at batch 16); glibc serves such a block with a fresh mmap, so every step

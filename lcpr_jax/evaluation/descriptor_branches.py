@@ -1,7 +1,7 @@
 """eval.branches: score a trained network with the descriptor of some of its branches.
 
 LCPR trained with its three branches can be scored without one of them, e.g. without the
-image branch's third of the descriptor (README "Two turns of the cloud"). The network and
+image branch's third of the descriptor (docs/cross_scene.md, "Two turns"). The network and
 its checkpoint stay whole: only the concatenation that makes the global descriptor leaves
 the other branches out (LCPRNet.descriptor_of_branches), so the weights of a left-out
 branch are not read, where a network built with fewer branches would refuse the

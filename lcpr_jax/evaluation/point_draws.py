@@ -5,7 +5,7 @@ A cache holds one random draw of data.num_points points of each scan (data/prepa
 seeded by data.seed): a kitti-bev cloud of about 5,000 points loses a fifth of them, and
 which fifth moved one network's max F1 on 06 by up to 0.02 (0.930-0.937 whitened over four
 draws). The mean of K draws' descriptors, re-normalised, uses every point and averages that
-noise away (README "Real KITTI geometry"). Draw k (k >= 1) is the cache of data.seed + k,
+noise away (docs/kitti_bev.md). Draw k (k >= 1) is the cache of data.seed + k,
 prepared once beside the first like any other seed's; Scan Context, verification and the
 plots keep reading draw 0.
 """

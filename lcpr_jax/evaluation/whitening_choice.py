@@ -2,7 +2,7 @@
 
 One power for every row (eval.whiten_power) is a guess for most of them: on the cross-scene
 benchmark's validation towns -0.5 beat -0.25 for most rows and training runs, on the demo's
-town 01 -0.25 beat -0.5 (README "Two turns of the cloud", "What make demo does"). With
+town 01 -0.25 beat -0.5 (docs/cross_scene.md "Two turns of the cloud", "What make demo does"). With
 eval.whiten_power_choices, each row's whitening is fitted at every power listed (and at
 eval.whiten_power, which wins ties) on its training descriptors, and the one of best mean
 max F1 on the validation sequences is kept: data.val_sequences by the loop protocol and

@@ -1,8 +1,8 @@
 """model.point_turns: a network describes the cloud turned about the sensor by 0, 360 / T,
 2 * 360 / T, ... degrees and averages the descriptors (not in the paper). With T = 2 a
 revisit driven the other way, whose cloud is the first one turned by about 180 degrees,
-gets the same point descriptor; the point side then runs T times (README, "Two turns of the
-cloud"). LCPR, pointnetvlad and late_fusion take it."""
+gets the same point descriptor; the point side then runs T times
+(docs/cross_scene.md, "Two turns of the cloud"). LCPR, pointnetvlad and late_fusion take it."""
 
 import jax
 import jax.numpy as jnp

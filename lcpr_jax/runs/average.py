@@ -7,8 +7,8 @@ Izmailov et al. 2018, done after training from the kept step folders).
 Late in a run at a constant learning rate the checkpoints scatter around a good region
 (06 max F1 of one run 0.88-0.90 from step 3000 on); their mean lies nearer its centre. On
 real KITTI 06 the mean of the last three checkpoints of the long LiDAR-only run scored 0.925
-and 0.900 (two seeds) against 0.882-0.896 and 0.879-0.887 for each of them (README "Real
-KITTI geometry"); at the demo's 200 steps it did not help. Parameters and BatchNorm running
+and 0.900 (two seeds) against 0.882-0.896 and 0.879-0.887 for each of them
+(docs/kitti_bev.md); at the demo's 200 steps it did not help. Parameters and BatchNorm running
 statistics are both averaged (the statistics of the mean weights are not the mean of the
 statistics, but for checkpoints this close the difference did not cost).
 OUT is a run folder like any other (config.json, best/<last step>): evaluate.py, the loop

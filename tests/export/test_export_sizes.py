@@ -59,7 +59,7 @@ def test_baseline(baseline, tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize("variant", ["tiny", "tiny+pointnetvlad", "tiny+late_fusion"])
 def test_two_turns_of_the_cloud(variant, tmp_path):
-    """model.point_turns=2 (README "Two turns of the cloud"): the export traces the turned
+    """model.point_turns=2 (docs/cross_scene.md, "Two turns"): the export traces the turned
     copies and their mean as the model runs them, at batch 1 and 16."""
     config = config_for(variant)
     with config.unlocked():
