@@ -495,8 +495,11 @@ def _eval_config() -> ml_collections.ConfigDict:
     # paper-size recipes inherit it, not measured there (kitti_bev.py measured its own).
     e.point_draws = 8
     # The branches whose descriptors make up the scored global descriptor of a network
-    # trained with several (evaluation/descriptor_branches.py), e.g. points,fusion: LCPR
+    # trained with several (models/descriptor_branches.py), e.g. points,fusion: LCPR
     # without its image branch's third, from the same checkpoint; (): all of model.branches.
+    # Set for training, it is the descriptor training's validation scores, so the best
+    # checkpoint is the best for it (the loss and the hard negatives stay the network's own
+    # descriptor's; val_max_f1_all logs that one).
     # Not a recipe: on the cross-scene benchmark the validation towns preferred points +
     # fusion to the three branches for two seeds of five (docs/cross_scene.md, "Two turns").
     e.branches = ()

@@ -15,7 +15,6 @@ import numpy as np
 
 from lcpr_jax.errors import DataError
 from lcpr_jax.evaluation import plots, report
-from lcpr_jax.evaluation.descriptor_branches import descriptor_branches
 from lcpr_jax.evaluation.plan import EvalSet, eval_sets, needed_sequences, same_inputs
 from lcpr_jax.evaluation.row_names import BRANCH_LABELS, SCAN_CONTEXT, TINY_IMAGES, UNTRAINED
 from lcpr_jax.evaluation.scoring import score_sets
@@ -25,6 +24,7 @@ from lcpr_jax.evaluation.whitening_choice import (
     validation_sets,
     whitening_powers,
 )
+from lcpr_jax.models.descriptor_branches import descriptor_branches
 from lcpr_jax.retrieval import metrics
 from lcpr_jax.retrieval.eval_settings import check_eval_settings, check_loop_length
 from lcpr_jax.retrieval.whitening import WHITENED_ROW, WHITENING_FILE

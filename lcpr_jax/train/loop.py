@@ -20,6 +20,7 @@ from lcpr_jax import multihost
 from lcpr_jax.data.pipeline import val_splits
 from lcpr_jax.errors import ConfigError, TrainingError
 from lcpr_jax.models import build_model
+from lcpr_jax.models.descriptor_branches import descriptor_branches
 from lcpr_jax.models.inputs import check_lidar_only
 from lcpr_jax.retrieval.eval_settings import check_loop_length
 from lcpr_jax.runs.checkpoints import LATEST_DIR, Checkpoints
@@ -95,9 +96,11 @@ def validate(model, variables, caches, config, forward=None) -> dict:
     return {k: float(np.mean(v)) for k, v in scores.items()}
 
 
-def _make_val_forward(model):
+def _make_val_forward(model, descriptor_of: tuple[str, ...] = ()):
     """A jitted forward giving the global descriptor and, for a model of several branches
-    with `branch_descriptors`, each branch's (a collapsing or dominating branch shows)."""
+    with `branch_descriptors`, each branch's (a collapsing or dominating branch shows).
+    With `descriptor_of` (eval.branches) "global" is the descriptor of those branches, the
+    one the best checkpoint is chosen by, and "all" the network's own."""
     from lcpr_jax.embed import make_forward
 
     branches = tuple(getattr(model, "branches", ()) or ())
@@ -105,10 +108,16 @@ def _make_val_forward(model):
         return make_forward(model)
 
     def both(module, images, points, train=False, **extra):
-        return {
+        out = {
             "global": module(images, points, train=train, **extra),
             **module.branch_descriptors(images, points, train=train, **extra),
         }
+        if descriptor_of:
+            out["all"] = out["global"]
+            out["global"] = module.descriptor_of_branches(
+                images, points, descriptor_of, train=train, **extra
+            )
+        return out
 
     def forward(variables, images, points, **extra):
         return model.apply(variables, images, points, train=False, method=both, **extra)
@@ -195,6 +204,8 @@ def train_and_evaluate(config, workdir: str | os.PathLike, *, train_caches=None,
 
     schedule = make_schedule(t, total_steps)
     model = build_model(config.model)
+    # eval.branches: the descriptor validation scores (checked by check_before_data).
+    descriptor_of = descriptor_branches(config.eval, config.model, model)
     flat_val = [c for item in val_caches for c in (item if isinstance(item, tuple) else (item,))]
     for cache in [*train_caches, *flat_val]:  # a camera model on LiDAR-only data: one sentence
         if cache.lidar_only:
@@ -305,7 +316,7 @@ def train_and_evaluate(config, workdir: str | os.PathLike, *, train_caches=None,
                 if val_caches and (
                     due or (not t.eval_every and end_of_epoch) or step == total_steps
                 ):
-                    forward = forward or _make_val_forward(model)
+                    forward = forward or _make_val_forward(model, descriptor_of)
                     last_val = validate(model, local_variables(), val_caches, config, forward)
                     log.write(step, last_val)
                     last_val_step = step

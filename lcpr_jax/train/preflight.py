@@ -16,6 +16,7 @@ from lcpr_jax.data.tuples import check_batch_settings
 from lcpr_jax.errors import ConfigError
 from lcpr_jax.lr_scales_spec import parse_lr_scales
 from lcpr_jax.models import build_model
+from lcpr_jax.models.descriptor_branches import descriptor_branches
 from lcpr_jax.models.input_fit import check_inputs_fit
 from lcpr_jax.retrieval.eval_settings import check_eval_settings
 from lcpr_jax.train.devices import driver_kind
@@ -70,7 +71,9 @@ def check_before_data(config) -> str:
     check_step_config(config)
     driver_kind(t.driver, int(t.batch_size))
     check_eval_settings(config.eval)  # validation reads the eval section too
-    check_inputs_fit(build_model(config.model), config.model, config.data)
+    model = build_model(config.model)
+    check_inputs_fit(model, config.model, config.data)
+    descriptor_branches(config.eval, config.model, model)  # what validation will score
     check_init_from(t.get("init_from", ""))
     parse_lr_scales(t.get("lr_scales", ""))  # its module names once the model is initialised
     return mining

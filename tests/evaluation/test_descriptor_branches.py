@@ -6,9 +6,9 @@ import pytest
 
 from configs.default import get_config
 from lcpr_jax.errors import ConfigError
-from lcpr_jax.evaluation.descriptor_branches import descriptor_branches
 from lcpr_jax.evaluation.run import evaluate
 from lcpr_jax.models import build_model
+from lcpr_jax.models.descriptor_branches import descriptor_branches
 from lcpr_jax.retrieval import metrics
 from tests.evaluation.test_run import _init_frame, _save_best, _tiny_cache
 from tests.evaluation.toy import ToyNet

@@ -40,6 +40,7 @@ BAD = [
     ("model", "dropout", 1.5, ["model.dropout=1.5", "[0, 1)"]),
     ("model", "point_mlp_dims", (16, 0), ["model.point_mlp_dims=(16, 0)"]),
     ("eval", "min_gap", -5, ["eval.min_gap=-5"]),
+    ("eval", "branches", ("point",), ["eval.branches=('point',)", "model.branches"]),
     ("train", "learning_rate", 0.0, ["train.learning_rate=0.0"]),
     ("train", "learning_rate", float("nan"), ["train.learning_rate=nan"]),
     ("train", "weight_decay", -1e-4, ["train.weight_decay=-0.0001"]),

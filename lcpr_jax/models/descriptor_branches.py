@@ -6,6 +6,8 @@ its checkpoint stay whole: only the concatenation that makes the global descript
 the other branches out (LCPRNet.descriptor_of_branches), so the weights of a left-out
 branch are not read, where a network built with fewer branches would refuse the
 checkpoint's extra modules (runs/checkpoint_fit.py, on purpose: a wrong --workdir).
+Set for training, it is also the descriptor training's validation scores. Beside the
+network (not in evaluation/) because training checks and uses it too.
 """
 
 from __future__ import annotations
