@@ -501,7 +501,8 @@ def _eval_config() -> ml_collections.ConfigDict:
     # checkpoint is the best for it (the loss and the hard negatives stay the network's own
     # descriptor's; val_max_f1_all logs that one).
     # Not a recipe: on the cross-scene benchmark the validation towns preferred points +
-    # fusion to the three branches for two seeds of five (docs/cross_scene.md, "Two turns").
+    # fusion to the three branches for two seeds of five, and on fifteen held-out towns its
+    # lead was within the spread (0.806 against 0.799; docs/cross_scene.md, "Two turns").
     e.branches = ()
     return e
 
