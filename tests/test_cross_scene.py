@@ -105,7 +105,8 @@ def test_holdout_towns_are_new_towns_beside_the_usual_ones():
     usual_specs = {s[0]: s for s in usual.data.synthetic_sequences}
     # Training and validation keep their towns, the held-out ones get names of their own:
     # both sets live in one data root and the trained runs are scored as they are.
-    kept = [*usual.data.train_sequences, *usual.data.val_sequences, "10", "11"]
+    d = usual.data
+    kept = [*d.train_sequences, *d.val_sequences, *(s for pair in d.val_splits for s in pair)]
     assert all(specs[name] == usual_specs[name] for name in kept)
     old_cols = bt.parse_columns(usual.benchmark.columns)
     new_cols = bt.parse_columns(holdout.benchmark.columns)
