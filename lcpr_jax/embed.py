@@ -36,6 +36,22 @@ def make_forward(apply_fn_or_model, method: str | None = None) -> Callable:
     return jax.jit(forward)
 
 
+def descriptor_apply(model, descriptor_of: tuple[str, ...] = ()) -> Callable:
+    """`(variables, images, points, **extra) -> [B, D]`, not jitted: the network's global
+    descriptor, or with `descriptor_of` (eval.branches) that of those branches alone
+    (`descriptor_of_branches`), as training's validation and the evaluation both score it."""
+
+    def apply(variables, images, points, **extra):
+        if descriptor_of:
+            return model.apply(
+                variables, images, points, descriptor_of, train=False,
+                method="descriptor_of_branches", **extra,
+            )  # fmt: skip
+        return model.apply(variables, images, points, train=False, **extra)
+
+    return apply
+
+
 class BranchParallelForward:
     """`make_forward(model)`'s function, with the forward's independent parts run at the same
     time on two threads (JAX releases the GIL while a jitted call runs).

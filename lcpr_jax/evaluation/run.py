@@ -35,13 +35,9 @@ def _network_forward(model, with_branches: bool, descriptor_of: tuple[str, ...] 
     `descriptor_of` alone when given, eval.branches) and, optionally, each branch's."""
     import jax
 
-    def full(variables, images, points, **extra):
-        if descriptor_of:
-            return model.apply(
-                variables, images, points, descriptor_of, train=False,
-                method="descriptor_of_branches", **extra,
-            )  # fmt: skip
-        return model.apply(variables, images, points, train=False, **extra)
+    from lcpr_jax.embed import descriptor_apply
+
+    full = descriptor_apply(model, descriptor_of)
 
     def forward(variables, images, points, **extra):
         out = {"full": full(variables, images, points, **extra)}

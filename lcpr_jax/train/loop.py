@@ -101,26 +101,23 @@ def _make_val_forward(model, descriptor_of: tuple[str, ...] = ()):
     with `branch_descriptors`, each branch's (a collapsing or dominating branch shows).
     With `descriptor_of` (eval.branches) "global" is the descriptor of those branches, the
     one the best checkpoint is chosen by, and "all" the network's own."""
-    from lcpr_jax.embed import make_forward
+    from lcpr_jax.embed import descriptor_apply, make_forward
 
     branches = tuple(getattr(model, "branches", ()) or ())
     if len(branches) < 2 or not hasattr(model, "branch_descriptors"):
         return make_forward(model)
-
-    def both(module, images, points, train=False, **extra):
-        out = {
-            "global": module(images, points, train=train, **extra),
-            **module.branch_descriptors(images, points, train=train, **extra),
-        }
-        if descriptor_of:
-            out["all"] = out["global"]
-            out["global"] = module.descriptor_of_branches(
-                images, points, descriptor_of, train=train, **extra
-            )
-        return out
+    own, chosen = descriptor_apply(model), descriptor_apply(model, descriptor_of)
 
     def forward(variables, images, points, **extra):
-        return model.apply(variables, images, points, train=False, method=both, **extra)
+        out = {
+            "global": chosen(variables, images, points, **extra),
+            **model.apply(
+                variables, images, points, train=False, method="branch_descriptors", **extra
+            ),
+        }
+        if descriptor_of:
+            out["all"] = own(variables, images, points, **extra)
+        return out
 
     return make_forward(forward)
 
